@@ -1,0 +1,43 @@
+"""Scripted reference controllers: go straight for the target (greedy), and uniform random actions."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+
+class GreedyController:
+    """Turns toward the target as fast as allowed and holds a cruise speed; ignores everything else.
+
+    The floor of the study: it shows what the city costs a flock that does not avoid anything.
+    """
+
+    def __init__(self, cruise_speed: float = 6.0, max_steer: float = math.pi / 4,
+                 max_throttle: float = 1.0):
+        self.cruise_speed = cruise_speed
+        self.max_steer = max_steer
+        self.max_throttle = max_throttle
+
+    def __call__(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        to_target = obs["target"] - obs["position"]
+        bearing = np.arctan2(to_target[:, 1], to_target[:, 0]) - obs["heading"]
+        bearing = np.pi - np.mod(np.pi - bearing, 2 * np.pi)
+        action = np.empty((len(bearing), 2))
+        action[:, 0] = np.clip(bearing, -self.max_steer, self.max_steer)
+        action[:, 1] = np.clip(self.cruise_speed - obs["speed"], -self.max_throttle,
+                               self.max_throttle)
+        return action
+
+
+class RandomController:
+    """Uniform random actions over the action box, from its own seeded generator."""
+
+    def __init__(self, seed: int = 0, max_steer: float = math.pi / 4, max_throttle: float = 1.0):
+        self._rng = np.random.default_rng(seed)
+        self._high = np.array([max_steer, max_throttle])
+
+    def __call__(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        k = obs["state"].shape[0]
+        return self._rng.uniform(-self._high, self._high, size=(k, 2))

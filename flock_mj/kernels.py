@@ -1,0 +1,175 @@
+"""Compiled (numba) step kernels: eq. (1) with swept contacts, and the 17-number state with neighbours.
+
+The loops below run over UAVs inside compiled code; no Python loop runs per UAV per step.
+Profiling showed the numpy version of the same logic cost 3-4x the MuJoCo sensing call at K = 7,
+because each of its ~100 array operations costs 1-3 µs on small arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+INF = math.inf
+
+# Values of the `kind` array written by `fly`.
+FLYING, ARRIVED, HIT_WALL, HIT_UAV = 0, 1, 2, 3
+
+
+@numba.njit(cache=True, inline="always")
+def wrap_angle(a: float) -> float:
+    """Wraps radians to (-pi, pi]."""
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
+@numba.njit(cache=True, inline="always")
+def contact(px: float, py: float, mx: float, my: float, radius: float) -> float:
+    """Fraction of a step at which a point moving from (px, py) by (mx, my) first comes within
+    `radius` of the origin; inf if it does not, 0 if it starts within it."""
+    c = px * px + py * py - radius * radius
+    if c <= 0.0:
+        return 0.0
+    a = mx * mx + my * my
+    if a == 0.0:
+        return INF
+    reach = radius + math.sqrt(a)
+    if px * px + py * py > reach * reach:
+        return INF
+    b = px * mx + py * my
+    disc = b * b - a * c
+    if disc <= 0.0 or b >= 0.0:
+        return INF
+    s = (-b - math.sqrt(disc)) / a
+    return s if s <= 1.0 else INF
+
+
+@numba.njit(cache=True)
+def fly(mocap_pos, mocap_quat, flight, steer, throttle, max_speed, walls, target,
+        arrival_radius, uav_radius, kind):  # pragma: no cover - compiled
+    """One control step of eq. (1) for every flying UAV, stopping each at its first contact.
+
+    Args:
+        mocap_pos: (K, 3) live MuJoCo mocap positions; x, y are updated in place.
+        mocap_quat: (K, 4) live mocap orientations, updated in place.
+        flight: (K, 4) heading, speed, arrived, crashed; updated in place.
+        steer, throttle: (K,) clipped actions.
+        max_speed: speed limit, m/s.
+        walls: (M, 3) x, y and contact radius (building radius + UAV radius) of tall buildings.
+        target: (2,) metres.
+        arrival_radius, uav_radius: metres.
+        kind: (K,) int8 output: FLYING, ARRIVED, HIT_WALL or HIT_UAV for this step.
+
+    Returns:
+        The number of UAVs that arrived or crashed during this step.
+    """
+    k = mocap_pos.shape[0]
+    p0 = np.empty((k, 2))
+    mv = np.zeros((k, 2))
+    for i in range(k):
+        p0[i, 0] = mocap_pos[i, 0]
+        p0[i, 1] = mocap_pos[i, 1]
+        kind[i] = FLYING
+        if flight[i, 2] + flight[i, 3] > 0.5:
+            continue
+        w = wrap_angle(flight[i, 0] + steer[i])
+        v = min(max(flight[i, 1] + throttle[i], 0.0), max_speed)
+        flight[i, 0] = w
+        flight[i, 1] = v
+        mv[i, 0] = v * math.cos(w)
+        mv[i, 1] = v * math.sin(w)
+    finished = 0
+    for i in range(k):
+        if flight[i, 2] + flight[i, 3] > 0.5:
+            continue
+        best = INF
+        what = FLYING
+        for b in range(walls.shape[0]):
+            s = contact(p0[i, 0] - walls[b, 0], p0[i, 1] - walls[b, 1], mv[i, 0], mv[i, 1],
+                        walls[b, 2])
+            if s < best:
+                best, what = s, HIT_WALL
+        for j in range(k):
+            if j == i or flight[j, 2] + flight[j, 3] > 0.5:
+                continue
+            s = contact(p0[i, 0] - p0[j, 0], p0[i, 1] - p0[j, 1], mv[i, 0] - mv[j, 0],
+                        mv[i, 1] - mv[j, 1], 2.0 * uav_radius)
+            if s < best:
+                best, what = s, HIT_UAV
+        s = contact(p0[i, 0] - target[0], p0[i, 1] - target[1], mv[i, 0], mv[i, 1],
+                    arrival_radius)
+        if s < best:  # a crash at the same instant wins over an arrival
+            best, what = s, ARRIVED
+        kind[i] = what
+        if what != FLYING:
+            finished += 1
+        frac = best if what != FLYING else 1.0
+        mocap_pos[i, 0] = p0[i, 0] + frac * mv[i, 0]
+        mocap_pos[i, 1] = p0[i, 1] + frac * mv[i, 1]
+        mocap_quat[i, 0] = math.cos(flight[i, 0] / 2.0)
+        mocap_quat[i, 3] = math.sin(flight[i, 0] / 2.0)
+    for i in range(k):
+        if kind[i] == ARRIVED:
+            flight[i, 2] = 1.0
+        elif kind[i] != FLYING:
+            flight[i, 3] = 1.0
+    return finished
+
+
+@numba.njit(cache=True)
+def observe(mocap_pos, flight, raw_ranges, target, protocol_two, range_max, max_speed,
+            target_scale, neighbour_scale, state, neighbours, neighbour_dist, target_dist,
+            ranges):  # pragma: no cover - compiled
+    """The paper's state for every UAV, with Protocol I or II neighbour slots.
+
+    Protocol I: slot 0 is the nearest flying UAV on the left (bearing in (0, pi)), slot 1 the
+    nearest on the right (bearing in (-pi, 0] or exactly pi). Protocol II: slot 0 is the
+    nearest flying UAV, slot 1 stays empty. An empty slot has index -1, distance inf, and
+    reads angle 0 and distance +1 in the state.
+
+    Outputs (written in place): state (K, 17) float32, neighbours (K, 2) int, neighbour_dist
+    (K, 2) metres, target_dist (K,) metres, ranges (K, R) metres with misses at `range_max`.
+    """
+    k = mocap_pos.shape[0]
+    nr = raw_ranges.shape[1]
+    for i in range(k):
+        xi, yi, wi = mocap_pos[i, 0], mocap_pos[i, 1], flight[i, 0]
+        cw, sw = math.cos(wi), math.sin(wi)
+        best_l, best_r, jl, jr = INF, INF, -1, -1
+        for j in range(k):
+            if j == i or flight[j, 2] + flight[j, 3] > 0.5:
+                continue
+            dx, dy = mocap_pos[j, 0] - xi, mocap_pos[j, 1] - yi
+            d = math.sqrt(dx * dx + dy * dy)
+            if not protocol_two and cw * dy - sw * dx > 0.0:
+                if d < best_l:
+                    best_l, jl = d, j
+            elif d < best_r:
+                best_r, jr = d, j
+        if protocol_two:
+            best_l, jl, best_r, jr = best_r, jr, INF, -1
+        neighbours[i, 0], neighbours[i, 1] = jl, jr
+        neighbour_dist[i, 0], neighbour_dist[i, 1] = best_l, best_r
+        tx, ty = target[0] - xi, target[1] - yi
+        d1 = math.sqrt(tx * tx + ty * ty)
+        target_dist[i] = d1
+        state[i, 0] = wi / math.pi
+        state[i, 1] = 2.0 * flight[i, 1] / max_speed - 1.0
+        state[i, 2] = wrap_angle(math.atan2(ty, tx) - wi) / math.pi
+        state[i, 5] = 2.0 * min(d1 / target_scale, 1.0) - 1.0
+        for slot in range(2):
+            j = neighbours[i, slot]
+            if j < 0:
+                state[i, 3 + slot] = 0.0
+                state[i, 6 + slot] = 1.0
+            else:
+                dx, dy = mocap_pos[j, 0] - xi, mocap_pos[j, 1] - yi
+                state[i, 3 + slot] = wrap_angle(math.atan2(dy, dx) - wi) / math.pi
+                d = neighbour_dist[i, slot]
+                state[i, 6 + slot] = 2.0 * min(d / neighbour_scale, 1.0) - 1.0
+        for r in range(nr):
+            x = raw_ranges[i, r]
+            x = range_max if x < 0.0 else min(x, range_max)
+            ranges[i, r] = x
+            state[i, 8 + r] = 2.0 * x / range_max - 1.0

@@ -1,0 +1,67 @@
+"""`load_policy`: controllers by name ("greedy", "random", "classic", shipped policies) or checkpoint path."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from flock_mj.errors import CheckpointError, ConfigError
+from flock_mj.rollout import Policy
+
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
+SHIPPED = {"protocol1": ASSETS / "policies" / "protocol1.pt",
+           "protocol2": ASSETS / "policies" / "protocol2.pt"}
+"""Policies trained by `scripts/train.py` and committed under assets/policies/."""
+
+
+def _greedy(**kwargs: Any) -> Policy:
+    from flock_mj.controllers import GreedyController
+
+    return GreedyController(**kwargs)
+
+
+def _random(**kwargs: Any) -> Policy:
+    from flock_mj.controllers import RandomController
+
+    return RandomController(**kwargs)
+
+
+def _classic(**kwargs: Any) -> Policy:
+    from flock_mj.classic import ClassicFlocking
+
+    return ClassicFlocking(**kwargs)
+
+
+SCRIPTED: dict[str, Callable[..., Policy]] = {
+    "greedy": _greedy, "random": _random, "classic": _classic,
+}
+NAMES = (*SCRIPTED, *SHIPPED)
+
+
+def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
+    """A callable `policy(time_step.observation) -> action` for any flock size.
+
+    Args:
+        spec: a scripted controller ("greedy", "random", "classic"), a shipped policy
+            ("protocol1", "protocol2"), or the path of a checkpoint written by training.
+        **kwargs: passed to a scripted controller's constructor (e.g. `seed` for "random").
+
+    Raises:
+        CheckpointError: the file is missing or not a valid flock_mj checkpoint.
+        ConfigError: unknown keyword arguments.
+    """
+    name = str(spec)
+    if name in SCRIPTED:
+        try:
+            return SCRIPTED[name](**kwargs)
+        except TypeError as e:
+            raise ConfigError(f"bad arguments {kwargs} for policy {name!r}: {e}") from e
+    if kwargs:
+        raise ConfigError(f"checkpoint policies take no arguments; got {sorted(kwargs)}")
+    path = SHIPPED.get(name, Path(name))
+    if not path.exists():
+        raise CheckpointError(f"no policy {name!r}: not one of {list(NAMES)} and no file {path}")
+    from flock_mj.agent.checkpoint import load_actor_policy
+
+    return load_actor_policy(path)

@@ -1,0 +1,130 @@
+"""The paper's reward, eqs. (2)-(5), as named terms: small functions of (K,) arrays."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numba
+import numpy as np
+
+from flock_mj.config import check_choice, check_range
+
+MUTUAL_SHAPES = ("printed", "peaked")
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    """Reward constants. Distances in metres, speeds in m/s."""
+
+    speed_gain: float = 0.2
+    """Eq. (2): tanh(speed_gain * (speed_ref - v)) weights the progress."""
+    speed_ref: float = 10.0
+    """Eq. (2)."""
+    mutual_shape: str = "peaked"
+    """Eq. (3) middle branch: "printed" 3 e^{0.05 (d - 20)}, or "peaked" 3 e^{-0.05 |d - 20|}
+    (PAPER-NOTES 2; the default was picked from measured results, see README)."""
+    mutual_amplitude: float = 3.0
+    """Eq. (3): the 3 in 3 e^{...}."""
+    mutual_rate: float = 0.05
+    """Eq. (3): the 0.05 in the exponent."""
+    mutual_ideal: float = 20.0
+    """Eq. (3): the 20 m in the exponent."""
+    too_close: float = 10.0
+    """Eq. (3): a neighbour nearer than this gives mutual_penalty."""
+    too_far: float = 50.0
+    """Eq. (3): a neighbour farther than this gives 0."""
+    mutual_penalty: float = -5.0
+    """Eq. (3)."""
+    obstacle_distance: float = 10.0
+    """Eq. (4): a range under this gives obstacle_penalty."""
+    obstacle_penalty: float = -5.0
+    """Eq. (4)."""
+    step_penalty: float = -3.0
+    """r_s = -3 per transition (§2.3)."""
+    arrival_reward: float = 0.0
+    """Added once when a UAV arrives. 0 in the paper."""
+    crash_reward: float = 0.0
+    """Added once when a UAV crashes. 0 in the paper."""
+
+    def __post_init__(self) -> None:
+        name = "RewardConfig"
+        check_choice(name, "mutual_shape", self.mutual_shape, MUTUAL_SHAPES)
+        for attr in ("speed_gain", "speed_ref", "mutual_rate", "too_close", "obstacle_distance"):
+            check_range(name, attr, getattr(self, attr), 0.0, low_open=True)
+        check_range(name, "too_far", self.too_far, self.too_close)
+        for attr in ("mutual_amplitude", "mutual_ideal", "mutual_penalty", "obstacle_penalty",
+                     "step_penalty", "arrival_reward", "crash_reward"):
+            check_range(name, attr, getattr(self, attr))
+
+
+TERMS = ("transition", "mutual", "obstacle", "step", "arrival", "crash")
+"""Names of the reward terms, in the order they are summed (rows of `terms`)."""
+
+
+def pack(cfg: RewardConfig) -> np.ndarray:
+    """The config as the float64 parameter vector the compiled kernel reads."""
+    return np.array([
+        cfg.speed_gain, cfg.speed_ref, 1.0 if cfg.mutual_shape == "peaked" else 0.0,
+        cfg.mutual_amplitude, cfg.mutual_rate, cfg.mutual_ideal, cfg.too_close, cfg.too_far,
+        cfg.mutual_penalty, cfg.obstacle_distance, cfg.obstacle_penalty, cfg.step_penalty,
+        cfg.arrival_reward, cfg.crash_reward,
+    ])
+
+
+@numba.njit(cache=True, inline="always")
+def transition(p, speed: float, d_before: float, d_after: float) -> float:
+    """Eq. (2) with the sign the text means: tanh(0.2 (10 - v_{t+1})) (d1_t - d1_{t+1})."""
+    return math.tanh(p[0] * (p[1] - speed)) * (d_before - d_after)
+
+
+@numba.njit(cache=True, inline="always")
+def mutual(p, d_left: float, d_right: float) -> float:
+    """Eq. (3) over the observed neighbours; an empty slot (inf) takes no part.
+
+    mutual_penalty if any neighbour is too close; else 0 if any is too far or there is none;
+    else the sum over neighbours of 3 e^{0.05 (d - 20)} ("printed") or 3 e^{-0.05 |d - 20|}
+    ("peaked").
+    """
+    total = 0.0
+    present = 0
+    far = False
+    for d in (d_left, d_right):
+        if math.isinf(d):
+            continue
+        present += 1
+        if d < p[6]:
+            return p[8]
+        if d > p[7]:
+            far = True
+        if p[2] > 0.5:
+            total += p[3] * math.exp(-p[4] * abs(d - p[5]))
+        else:
+            total += p[3] * math.exp(p[4] * (d - p[5]))
+    if far or present == 0:
+        return 0.0
+    return total
+
+
+@numba.njit(cache=True)
+def compute(p, speed, d_before, d_after, neighbour_dist, ranges, was_active, kind, terms,
+            reward):  # pragma: no cover - compiled
+    """Eqs. (2)-(5) per UAV, each term into its row of `terms` (6, K), their sum into `reward`.
+
+    UAVs that were not flying at the start of the step get 0 for every term. `kind` is the
+    step's outcome per UAV from `kernels.fly` (1 = arrived, 2 or 3 = crashed).
+    """
+    for i in range(speed.shape[0]):
+        if not was_active[i]:
+            for t in range(6):
+                terms[t, i] = 0.0
+            reward[i] = 0.0
+            continue
+        terms[0, i] = transition(p, speed[i], d_before[i], d_after[i])
+        terms[1, i] = mutual(p, neighbour_dist[i, 0], neighbour_dist[i, 1])
+        terms[2, i] = p[10] if ranges[i].min() < p[9] else 0.0  # eq. (4)
+        terms[3, i] = p[11]
+        terms[4, i] = p[12] if kind[i] == 1 else 0.0
+        terms[5, i] = p[13] if kind[i] >= 2 else 0.0
+        reward[i] = terms[0, i] + terms[1, i] + terms[2, i] + terms[3, i] + terms[4, i] \
+            + terms[5, i]
