@@ -41,8 +41,8 @@ def from_mapping(cls: type[T], values: Mapping[str, Any] | T | None) -> T:
     kwargs: dict[str, Any] = {}
     for name, value in values.items():
         nested = _dataclass_in(hints[name])
-        if nested is not None and isinstance(value, Mapping):
-            value = from_mapping(nested, value)
+        if nested is not None and value is not None:
+            value = from_mapping(nested, value)  # a mapping, an instance, or a ConfigError
         elif isinstance(value, list):
             value = tuple(value)
         kwargs[name] = value
@@ -69,6 +69,20 @@ def to_dict(config: Any) -> dict[str, Any]:
         elif isinstance(value, tuple):
             value = list(value)
         out[f.name] = value
+    return out
+
+
+def changed_fields(config: Any, reference: Any) -> dict[str, Any]:
+    """The nested dict of the fields where `config` differs from `reference` (same class)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        mine, theirs = getattr(config, f.name), getattr(reference, f.name)
+        if dataclasses.is_dataclass(mine) and not isinstance(mine, type):
+            sub = changed_fields(mine, theirs)
+            if sub:
+                out[f.name] = sub
+        elif mine != theirs:
+            out[f.name] = list(mine) if isinstance(mine, tuple) else mine
     return out
 
 

@@ -1,0 +1,61 @@
+"""Hyperparameters of Flocking-DDPG: the paper's where it gives them, DDPG's (Lillicrap et al. 2015) elsewhere."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from flock_mj.config import check_int, check_range
+
+
+@dataclasses.dataclass(frozen=True)
+class DDPGConfig:
+    """Agent hyperparameters."""
+
+    hidden: tuple[int, int] = (300, 400)
+    """Hidden layer sizes of actor and critic (§3.1)."""
+    actor_lr: float = 1e-4
+    """Adam learning rate of the actor (DDPG §7)."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critic (DDPG §7)."""
+    critic_weight_decay: float = 1e-2
+    """L2 weight decay of the critic (DDPG §7), added to its gradient as Adam(weight_decay) does."""
+    gamma: float = 0.99
+    """Discount factor (DDPG §7)."""
+    tau: float = 1e-3
+    """Soft target update rate epsilon of Table 1 (DDPG §7)."""
+    batch_size: int = 64
+    """Minibatch size L of Table 1 (DDPG §7)."""
+    replay_size: int = 30_000
+    """Capacity of the shared replay memory (§3.1)."""
+    learning_starts: int = 5_000
+    """Updates begin once the memory holds more transitions than this (§3.1)."""
+    final_init: float = 3e-3
+    """Final layers start as U(-final_init, final_init) (DDPG §7); others U(+-1/sqrt(fan_in))."""
+    noise_std: tuple[float, float] = (0.05, 0.25)
+    """Exploration noise N(0, (0.05, 0.25)) (§3.1), read as standard deviations in the paper's
+    normalised action units: steering in units of pi (0.05 pi rad), throttle as is."""
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    """Adam's defaults (Kingma & Ba 2015), as in DDPG."""
+    adam_eps: float = 1e-8
+    """Adam's default epsilon."""
+
+    def __post_init__(self) -> None:
+        name = "DDPGConfig"
+        for i, h in enumerate(self.hidden):
+            check_int(name, f"hidden[{i}]", h, 1)
+        if len(self.hidden) != 2:
+            check_int(name, "len(hidden)", len(self.hidden), 2, 2)
+        for attr in ("actor_lr", "critic_lr"):
+            check_range(name, attr, getattr(self, attr), 0.0, 1.0, low_open=True)
+        check_range(name, "critic_weight_decay", self.critic_weight_decay, 0.0, 1.0)
+        check_range(name, "gamma", self.gamma, 0.0, 1.0, high_open=True)
+        check_range(name, "tau", self.tau, 0.0, 1.0, low_open=True)
+        check_int(name, "replay_size", self.replay_size, 1)
+        check_int(name, "batch_size", self.batch_size, 1, self.replay_size)
+        check_int(name, "learning_starts", self.learning_starts, 0, self.replay_size)
+        check_range(name, "final_init", self.final_init, 0.0)
+        for i, std in enumerate(self.noise_std):
+            check_range(name, f"noise_std[{i}]", std, 0.0)
+        for i, beta in enumerate(self.adam_betas):
+            check_range(name, f"adam_betas[{i}]", beta, 0.0, 1.0, high_open=True)
+        check_range(name, "adam_eps", self.adam_eps, 0.0, low_open=True)

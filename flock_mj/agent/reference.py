@@ -1,0 +1,94 @@
+"""A plain eager-PyTorch DDPG of the same networks: the benchmark baseline and the gradient oracle."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from flock_mj.agent import networks as nets
+from flock_mj.agent.config import DDPGConfig
+from flock_mj.agent.replay import Batch
+
+
+class Actor(nn.Module):
+    def __init__(self, state: int, hidden: tuple[int, int], action: int):
+        super().__init__()
+        self.l1, self.l2 = nn.Linear(state, hidden[0]), nn.Linear(hidden[0], hidden[1])
+        self.l3 = nn.Linear(hidden[1], action)
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.l3(torch.relu(self.l2(torch.relu(self.l1(s))))))
+
+
+class Critic(nn.Module):
+    def __init__(self, state: int, hidden: tuple[int, int], action: int):
+        super().__init__()
+        self.l1 = nn.Linear(state, hidden[0])
+        self.l2 = nn.Linear(hidden[0] + action, hidden[1])
+        self.l3 = nn.Linear(hidden[1], 1)
+
+    def forward(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        g1 = torch.relu(self.l1(s))
+        return self.l3(torch.relu(self.l2(torch.cat([g1, a], dim=1))))
+
+
+def load_flat(module: nn.Module, flat: torch.Tensor, layout: nets.Layout) -> None:
+    """Copies a flat parameter vector into a module (nn.Linear stores W transposed)."""
+    views = layout.views(flat)
+    with torch.no_grad():
+        for layer in ("1", "2", "3"):
+            lin = getattr(module, "l" + layer)
+            lin.weight.copy_(views["w" + layer].t())
+            lin.bias.copy_(views["b" + layer])
+
+
+def flat_grad(module: nn.Module, layout: nets.Layout) -> torch.Tensor:
+    """The module's gradients in the flat layout."""
+    out = torch.zeros(layout.size)
+    views = layout.views(out)
+    for layer in ("1", "2", "3"):
+        lin = getattr(module, "l" + layer)
+        views["w" + layer].copy_(lin.weight.grad.t())
+        views["b" + layer].copy_(lin.bias.grad)
+    return out
+
+
+class PlainDDPG:
+    """Textbook DDPG with autograd, torch.optim.Adam and a per-parameter soft update."""
+
+    def __init__(self, config: DDPGConfig, state_size: int = 17, action_size: int = 2,
+                 seed: int = 0):
+        torch.manual_seed(seed)
+        self.config = config
+        self.actor = Actor(state_size, config.hidden, action_size)
+        self.critic = Critic(state_size, config.hidden, action_size)
+        self.actor_target = Actor(state_size, config.hidden, action_size)
+        self.critic_target = Critic(state_size, config.hidden, action_size)
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr,
+                                           weight_decay=config.critic_weight_decay)
+
+    def gradients(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actor and critic losses after backward (grads left in .grad), Table 1's order."""
+        s, a, r, s2, not_done = batch
+        with torch.no_grad():
+            y = r + self.config.gamma * not_done * self.critic_target(s2, self.actor_target(s2))
+        self.actor_opt.zero_grad()
+        actor_loss = -self.critic(s, self.actor(s)).mean()
+        actor_loss.backward()
+        self.critic_opt.zero_grad()
+        critic_loss = (self.critic(s, a) - y).pow(2).mean()
+        critic_loss.backward()
+        return actor_loss, critic_loss
+
+    def update(self, batch: Batch) -> None:
+        self.gradients(batch)
+        self.actor_opt.step()
+        self.critic_opt.step()
+        tau = self.config.tau
+        with torch.no_grad():
+            for net, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+                for p, tp in zip(net.parameters(), target.parameters(), strict=True):
+                    tp.mul_(1.0 - tau).add_(p, alpha=tau)

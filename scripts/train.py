@@ -1,0 +1,28 @@
+"""Train Flocking-DDPG. Every TrainConfig field is a flag, e.g. --task.protocol II --agent.tau 0.005."""
+
+from __future__ import annotations
+
+import argparse
+
+from flock_mj.cli import add_config_flags, config_values
+from flock_mj.training import TrainConfig, train, train_config
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--resume", action="store_true",
+                        help="continue run_dir/checkpoint.pt exactly where it stopped")
+    parser.add_argument("--export", default=None,
+                        help="also write the final actor as a policy file here")
+    add_config_flags(parser, TrainConfig)
+    args = parser.parse_args()
+    trainer = train(train_config(config_values(args)), resume=args.resume)
+    if args.export:
+        trainer.export_policy(args.export)
+        print(f"policy written to {args.export}")
+    print(f"done: {trainer.episode} episodes, {trainer.updates} updates, "
+          f"{trainer.wall_s / 60:.1f} min of training")
+
+
+if __name__ == "__main__":
+    main()
