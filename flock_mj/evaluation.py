@@ -47,14 +47,15 @@ class Cell:
     """First and last seed used."""
 
 
-def policy_task(policy: str) -> TaskConfig:
-    """The task a policy was trained on (learned policies), or the default task (scripted)."""
+def policy_task(policy: str) -> dict[str, Any]:
+    """Task kwargs for evaluating `policy`: the whole task a learned policy was trained on
+    (world, reward, protocol), or nothing for a scripted one (the registered task's defaults)."""
     from flock_mj.policies import SCRIPTED, load_policy
 
     if policy in SCRIPTED:
-        return TaskConfig()
-    loaded = load_policy(policy)
-    return getattr(loaded, "task_config", TaskConfig())
+        return {}
+    task = getattr(load_policy(policy), "task_config", None)
+    return to_dict(task) if isinstance(task, TaskConfig) else {}
 
 
 def _run_chunk(job: tuple[str, str, dict[str, Any], list[int]]) -> list[dict[str, Any]]:
@@ -111,11 +112,11 @@ def evaluate(
         workers: processes (one per core).
     """
     base = policy_task(policy)
-    protocols = list(protocols) if protocols is not None else [base.protocol]
+    protocols = list(protocols) if protocols is not None else [base.get("protocol", "I")]
     jobs, keys = [], []
     for k in sizes:
         for protocol in protocols:
-            task = {**to_dict(base), "num_uavs": k, "protocol": protocol}
+            task = {**base, "num_uavs": k, "protocol": protocol}
             seeds = list(range(seed_start, seed_start + episodes))
             for i in range(0, episodes, chunk):
                 jobs.append((policy, task_name, task, seeds[i:i + chunk]))

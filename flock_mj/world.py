@@ -17,8 +17,8 @@ class WorldConfig:
 
     side: float = 1414.0
     """Side of the square city; 1414 m gives the paper's 2 km^2 (§3.1)."""
-    num_buildings: int = 200
-    """Buildings per episode; chosen so that ~90% of straight start-target lines meet a tall one."""
+    num_buildings: int = 120
+    """Buildings per episode: 74% of straight start-target lines then meet a tall one (300 seeds)."""
     height_range: tuple[float, float] = (30.0, 200.0)
     """Building heights are U(30, 200) m (§3.1)."""
     radius_range: tuple[float, float] = (10.0, 30.0)
@@ -39,8 +39,8 @@ class WorldConfig:
     """Free space between the arrival disc and any building wall."""
     heading_noise: float = math.pi / 4
     """Start headings are the bearing to the target plus U(-heading_noise, heading_noise)."""
-    initial_speed: float = 0.0
-    """Speed of every UAV at the start of an episode, m/s."""
+    initial_speed: float = 5.0
+    """Speed of every UAV at departure, m/s: the flock starts in flight (the paper is silent)."""
     max_attempts: int = 50_000
     """Rejection-sampling budget for placing buildings."""
 

@@ -1,0 +1,99 @@
+"""The generalisation study: every controller at every flock size, resumable cell by cell."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from flock_mj.evaluation import EVAL_SEED_START, Cell, evaluate, markdown_table
+
+CONTROLLERS = ("protocol1", "protocol2", "classic", "greedy", "random")
+SIZES = (3, 5, 7, 10, 20, 50)
+
+
+def cell_path(out_dir: Path, policy: str, k: int) -> Path:
+    safe = policy.replace("/", "_").replace(".", "_")
+    return out_dir / "cells" / f"{safe}_K{k}.json"
+
+
+def run_study(
+    out_dir: str | Path,
+    controllers: Sequence[str] = CONTROLLERS,
+    sizes: Sequence[int] = SIZES,
+    episodes: int = 200,
+    task_name: str = "navigate",
+    seed_start: int = EVAL_SEED_START,
+    workers: int = 2,
+    progress: bool = True,
+) -> list[Cell]:
+    """Evaluates each (controller, K) cell not yet on disk, then writes table, JSON and plot.
+
+    Each finished cell is saved as out_dir/cells/<controller>_K<k>.json, so an interrupted
+    study resumes where it stopped. Every cell uses the same held-out cities.
+    """
+    out = Path(out_dir)
+    (out / "cells").mkdir(parents=True, exist_ok=True)
+    cells: list[Cell] = []
+    for policy in controllers:
+        for k in sizes:
+            path = cell_path(out, policy, k)
+            if path.exists():
+                saved = json.loads(path.read_text())
+                if saved["episodes"] == episodes and saved["seeds"][0] == seed_start:
+                    cells.append(_cell(saved))
+                    continue
+            start = time.perf_counter()
+            (cell,) = evaluate(policy, [k], None, episodes, task_name, seed_start, workers,
+                               progress=progress)
+            record = dataclasses.asdict(cell) | {"wall_s": time.perf_counter() - start}
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(record, indent=1))
+            tmp.replace(path)
+            cells.append(cell)
+    write_outputs(cells, out)
+    return cells
+
+
+def _cell(saved: dict) -> Cell:
+    fields = {f.name for f in dataclasses.fields(Cell)}
+    values = {k: v for k, v in saved.items() if k in fields}
+    values["success_ci"] = tuple(values["success_ci"])
+    values["seeds"] = tuple(values["seeds"])
+    return Cell(**values)
+
+
+def write_outputs(cells: Sequence[Cell], out: Path) -> None:
+    """study.md (table), study.json and success_vs_size.png."""
+    (out / "study.md").write_text(markdown_table(cells))
+    (out / "study.json").write_text(json.dumps([dataclasses.asdict(c) for c in cells], indent=1))
+    plot_success(cells, out / "success_vs_size.png")
+
+
+def plot_success(cells: Sequence[Cell], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
+    for policy in dict.fromkeys(c.policy for c in cells):
+        mine = sorted((c for c in cells if c.policy == policy), key=lambda c: c.num_uavs)
+        ks = [c.num_uavs for c in mine]
+        rate = [100 * c.success_rate for c in mine]
+        lo = [100 * (c.success_rate - c.success_ci[0]) for c in mine]
+        hi = [100 * (c.success_ci[1] - c.success_rate) for c in mine]
+        ax.errorbar(ks, rate, yerr=[lo, hi], marker="o", capsize=3, label=policy)
+    ax.set_xscale("log")
+    ax.set_xticks(sorted({c.num_uavs for c in cells}))
+    ax.get_xaxis().set_major_formatter(matplotlib.ticker.ScalarFormatter())
+    ax.set_xlabel("flock size K (trained on K = 3)")
+    ax.set_ylabel("mission success, % (95% Wilson CI)")
+    ax.set_ylim(-3, 103)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

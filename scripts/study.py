@@ -1,0 +1,28 @@
+"""Generalisation study: controllers x flock sizes on held-out cities; resumable; writes table, JSON, plot."""
+
+from __future__ import annotations
+
+import argparse
+
+from flock_mj.evaluation import EVAL_SEED_START
+from flock_mj.study import CONTROLLERS, SIZES, run_study
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
+    parser.add_argument("--sizes", nargs="+", type=int, default=list(SIZES))
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--task", default="navigate")
+    parser.add_argument("--seed-start", type=int, default=EVAL_SEED_START)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", default="out/study")
+    args = parser.parse_args()
+    run_study(args.out, args.controllers, args.sizes, args.episodes, args.task,
+              args.seed_start, args.workers)
+    print(open(f"{args.out}/study.md").read())
+    print(f"written: {args.out}/study.md, study.json, success_vs_size.png")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,36 @@
+"""Evaluation metrics against hand-built cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flock_mj import metrics
+
+
+def test_cohesion_graph_connected_and_split():
+    line = np.array([[0.0, 0.0], [40.0, 0.0], [80.0, 0.0], [120.0, 30.0]])  # 40, 40, 50 m hops
+    assert metrics.is_connected(line, 50.0)
+    assert not metrics.is_connected(line, 45.0)  # the last hop (50 m) breaks
+    two_groups = np.array([[0.0, 0.0], [10.0, 0.0], [500.0, 0.0], [510.0, 0.0]])
+    assert not metrics.is_connected(two_groups, 50.0)
+    assert metrics.is_connected(two_groups, 490.0)
+    assert metrics.is_connected(np.zeros((1, 2)), 1.0)
+    # Connectivity through a chain, not only to the first node.
+    chain = np.array([[0.0, 0.0], [200.0, 0.0], [100.0, 0.0], [150.0, 0.0], [50.0, 0.0]])
+    assert metrics.is_connected(chain, 50.0)
+
+
+def test_nearest_neighbour_distances_ignore_finished_uavs():
+    pos = np.array([[0.0, 0.0], [3.0, 4.0], [100.0, 0.0]])
+    nn = metrics.nearest_neighbour_distances(pos, np.array([True, True, True]))
+    np.testing.assert_allclose(nn, [5.0, 5.0, np.hypot(97.0, 4.0)])
+    nn = metrics.nearest_neighbour_distances(pos, np.array([True, False, True]))
+    np.testing.assert_allclose(nn, [100.0, 5.0, 100.0])
+
+
+@pytest.mark.parametrize(("k", "n", "lo", "hi"), [(95, 100, 0.8882, 0.9785),
+                                                  (0, 10, 0.0, 0.2775), (10, 10, 0.7225, 1.0)])
+def test_wilson_interval_matches_tables(k, n, lo, hi):
+    got = metrics.wilson_interval(k, n)
+    assert got == pytest.approx((lo, hi), abs=1e-3)
