@@ -105,7 +105,8 @@ def check_range(
     if not ok:
         lo = "(" if low_open else "["
         hi = ")" if high_open else "]"
-        raise ConfigError(f"{owner}.{name} = {value!r} is outside the allowed range {lo}{low}, {high}{hi}")
+        raise ConfigError(
+            f"{owner}.{name} = {value!r} is outside the allowed range {lo}{low}, {high}{hi}")
 
 
 def check_choice(owner: str, name: str, value: Any, choices: tuple[Any, ...]) -> None:

@@ -1,4 +1,6 @@
-"""Scripted reference controllers: go straight for the target (greedy), and uniform random actions."""
+"""Scripted reference controllers: go straight for the target (greedy), and uniform random
+actions.
+"""
 
 from __future__ import annotations
 

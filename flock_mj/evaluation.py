@@ -1,4 +1,6 @@
-"""Evaluate policies without noise on held-out seeds: success with Wilson intervals and flocking metrics."""
+"""Evaluate policies without noise on held-out seeds: success with Wilson intervals and
+flocking metrics.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +8,7 @@ import dataclasses
 import json
 import math
 import multiprocessing as mp
+import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -85,7 +88,8 @@ def summarise(policy: str, protocol: str, results: Sequence[EpisodeResult | dict
 
     seeds = [int(r["seed"]) for r in rows]
     return Cell(policy, k, protocol, n, wins / n, metrics.wilson_interval(wins, n),
-                sum(r["crashed"] for r in rows) / (n * k), sum(r["collided"] for r in rows) / (n * k),
+                sum(r["crashed"] for r in rows) / (n * k),
+                sum(r["collided"] for r in rows) / (n * k),
                 mean("mean_arrival_time"), mean("mean_nn_distance"), mean("cohesion"),
                 mean("mean_return"), (min(seeds), max(seeds)))
 
@@ -139,13 +143,33 @@ def _map(jobs: list[Any], workers: int, progress: bool, label: str) -> list[Any]
             bar.update(1)
         bar.close()
         return out
-    with mp.get_context("spawn").Pool(workers) as pool:
-        out = []
-        for rows in pool.imap(_run_chunk, jobs):
-            out.append(rows)
-            bar.update(1)
+    # One process per core, each single-threaded: BLAS and torch thread pools inside every
+    # worker only fight each other (small-matrix inference ran 50x slower that way).
+    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update({k: "1" for k in _THREAD_VARS})
+    try:
+        with mp.get_context("spawn").Pool(workers, initializer=_single_thread) as pool:
+            out = []
+            for rows in pool.imap(_run_chunk, jobs):
+                out.append(rows)
+                bar.update(1)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     bar.close()
     return out
+
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _single_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
 
 
 def markdown_table(cells: Sequence[Cell], paper: dict[tuple[str, int], float] | None = None

@@ -1,4 +1,4 @@
-"""Compiled (numba) step kernels: eq. (1) with swept contacts, and the 17-number state with neighbours.
+"""Compiled (numba) step kernels: eq. (1) with swept contacts, and the 17-number state.
 
 The loops below run over UAVs inside compiled code; no Python loop runs per UAV per step.
 Profiling showed the numpy version of the same logic cost 3-4x the MuJoCo sensing call at K = 7,

@@ -1,4 +1,6 @@
-"""Episode metrics shared by evaluation and the study: Wilson intervals, neighbour distances, cohesion."""
+"""Episode metrics shared by evaluation and the study: Wilson intervals, neighbour distances,
+cohesion.
+"""
 
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ def nearest_neighbour_distances(positions: np.ndarray, active: np.ndarray) -> np
 
 
 def is_connected(positions: np.ndarray, radius: float) -> bool:
-    """Whether the proximity graph (edge when distance <= radius) of (K, 2) positions is connected."""
+    """Whether the proximity graph (edge at distance <= radius) of (K, 2) positions is connected."""
     k = len(positions)
     if k <= 1:
         return True

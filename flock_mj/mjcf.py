@@ -1,4 +1,6 @@
-"""MJCF for one episode: the city's buildings, K mocap UAVs drawn with sites only, their rangefinders, cameras."""
+"""MJCF for one episode: the city's buildings, K mocap UAVs drawn with sites only, their
+rangefinders, cameras.
+"""
 
 from __future__ import annotations
 
@@ -26,7 +28,10 @@ def uav_rgba(i: int) -> str:
 
 
 def _f(x: float) -> str:
-    return f"{x:.4f}".rstrip("0").rstrip(".")
+    # 9 decimals: the model must hold the geometry the task collides with. Rounded to 4, a
+    # building shifts by up to 5e-5 m and the fan turns by up to 7.5e-6 rad, which moves a
+    # grazing ray's reading by millimetres.
+    return f"{x:.9f}".rstrip("0").rstrip(".")
 
 
 def build_xml(city: City, uav: UavConfig, arrival_radius: float) -> str:

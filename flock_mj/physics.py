@@ -1,4 +1,6 @@
-"""A dm_control Physics for mocap UAVs: named read-outs and the fast kinematics-plus-sensing step."""
+"""A dm_control Physics for mocap UAVs: named read-outs and the fast kinematics-plus-sensing
+step.
+"""
 
 from __future__ import annotations
 

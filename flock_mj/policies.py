@@ -1,4 +1,6 @@
-"""`load_policy`: controllers by name ("greedy", "random", "classic", shipped policies) or checkpoint path."""
+"""`load_policy`: controllers by name ("greedy", "random", "classic", shipped policies) or
+checkpoint path.
+"""
 
 from __future__ import annotations
 

@@ -1,10 +1,13 @@
-"""Run one episode of any policy, returning its metrics and, optionally, a recording of every step."""
+"""Run one episode of any policy, returning its metrics and, optionally, a recording of every
+step.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -66,8 +69,9 @@ class Recording:
     protocol: str
 
     def save(self, path: str | Path) -> None:
-        np.savez_compressed(path, **{f.name: np.asarray(getattr(self, f.name))
-                                     for f in dataclasses.fields(self)})
+        arrays: dict[str, Any] = {f.name: np.asarray(getattr(self, f.name))
+                                  for f in dataclasses.fields(self)}
+        np.savez_compressed(path, **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> Recording:

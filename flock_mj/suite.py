@@ -39,8 +39,9 @@ def _navigate(defaults: Mapping[str, Any]) -> Callable[..., FlockEnvironment]:
         kwargs = dict(task_kwargs)
         random = kwargs.pop("random", None)
         merged = {**defaults, **kwargs}
-        if "world" in defaults and "world" in kwargs:
-            merged["world"] = {**defaults["world"], **dict(kwargs["world"])}
+        if "world" in defaults and isinstance(kwargs.get("world"), Mapping):
+            # A mapping refines the task's world; a WorldConfig given whole replaces it.
+            merged["world"] = {**defaults["world"], **kwargs["world"]}
         config = from_mapping(TaskConfig, merged)
         task = Navigate(config, random=random)
         time_limit = environment_kwargs.get("time_limit", TIME_LIMIT)

@@ -1,4 +1,6 @@
-"""The navigation task: the paper's 17-number state, Protocols I and II, reward (2)-(5), arrival and crashes."""
+"""The navigation task: the paper's 17-number state, Protocols I and II, reward (2)-(5),
+arrival and crashes.
+"""
 
 from __future__ import annotations
 
@@ -108,7 +110,7 @@ class Navigate(base.Task):
 
     # ------------------------------------------------------------------------------------------
     # Episode
-    def initialize_episode(self, physics: FlockPhysics) -> None:  # type: ignore[override]
+    def initialize_episode(self, physics: FlockPhysics) -> None:
         cfg = self.config
         city = generate_city(cfg.world, self._k, cfg.arrival_radius, self.random)
         physics.load_city(city, cfg.uav, cfg.arrival_radius)
@@ -128,7 +130,7 @@ class Navigate(base.Task):
         self._step_count = 0
         self._observe()
 
-    def before_step(self, action: np.ndarray, physics: FlockPhysics) -> None:  # type: ignore[override]
+    def before_step(self, action: np.ndarray, physics: FlockPhysics) -> None:
         steer, throttle = self._validated(action)
         uav = self.config.uav
         self._was_active = self._active
@@ -142,13 +144,13 @@ class Navigate(base.Task):
             self._finish_step[done] = self._step_count
             self._collided |= self._kind == kernels.HIT_UAV
 
-    def after_step(self, physics: FlockPhysics) -> None:  # type: ignore[override]
+    def after_step(self, physics: FlockPhysics) -> None:
         self._observe()
         rewards.compute(self._params, self._flight[:, 1], self._prev_target_dist,
                         self._target_dist, self._neighbour_dist, self._ranges, self._was_active,
                         self._kind, self._terms, self._reward)
 
-    def get_observation(self, physics: FlockPhysics) -> dict[str, np.ndarray]:  # type: ignore[override]
+    def get_observation(self, physics: FlockPhysics) -> dict[str, np.ndarray]:
         return {
             "state": self._state.copy(),
             "active": self._active.astype(np.float32),
@@ -159,20 +161,20 @@ class Navigate(base.Task):
             "target": self._target.copy(),
         }
 
-    def get_reward(self, physics: FlockPhysics) -> np.ndarray:  # type: ignore[override]
+    def get_reward(self, physics: FlockPhysics) -> np.ndarray:
         return self._reward.copy()
 
-    def get_termination(self, physics: FlockPhysics) -> float | None:  # type: ignore[override]
+    def get_termination(self, physics: FlockPhysics) -> float | None:
         return None if self._active.any() else 0.0
 
     # ------------------------------------------------------------------------------------------
     # Specs and read-outs
-    def action_spec(self, physics: FlockPhysics) -> specs.BoundedArray:  # type: ignore[override]
+    def action_spec(self, physics: FlockPhysics) -> specs.BoundedArray:
         uav = self.config.uav
         low = np.tile([-uav.max_steer, -uav.max_throttle], (self._k, 1))
         return specs.BoundedArray((self._k, 2), np.float64, low, -low, name="steer_throttle")
 
-    def observation_spec(self, physics: FlockPhysics) -> dict[str, specs.Array]:  # type: ignore[override]
+    def observation_spec(self, physics: FlockPhysics) -> dict[str, specs.Array]:
         k, r = self._k, self.config.uav.num_rangefinders
         return {
             "state": specs.BoundedArray((k, STATE_SIZE), np.float32, -1.0, 1.0, name="state"),
@@ -214,20 +216,21 @@ class Navigate(base.Task):
     # Internals
     def _validated(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         uav = self.config.uav
+        allowed = (f"allowed: a ({self._k}, 2) array of finite floats, one (steering, throttle) "
+                   f"row per UAV; steering is clipped to [-{uav.max_steer:.4f}, "
+                   f"{uav.max_steer:.4f}] rad and throttle to [-{uav.max_throttle}, "
+                   f"{uav.max_throttle}]")
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as e:
-            raise ActionError(f"action {action!r} is not numeric: {e}") from e
+            raise ActionError(f"action {action!r} is not numeric ({e}); {allowed}") from e
         if a.shape != (self._k, 2):
-            raise ActionError(f"action has shape {a.shape}; expected ({self._k}, 2) "
-                              "(one steering, throttle row per UAV)")
+            raise ActionError(f"action has shape {a.shape}; {allowed}")
         if not np.isfinite(a).all():
             rows, cols = np.nonzero(~np.isfinite(a))
             raise ActionError(
                 f"action has non-finite values {a[rows, cols].tolist()} at (uav, column) "
-                f"{list(zip(rows.tolist(), cols.tolist(), strict=True))}; allowed: finite steering "
-                f"(clipped to [-{uav.max_steer:.4f}, {uav.max_steer:.4f}] rad) and throttle "
-                f"(clipped to [-{uav.max_throttle}, {uav.max_throttle}])"
+                f"{list(zip(rows.tolist(), cols.tolist(), strict=True))}; {allowed}"
             )
         return (np.clip(a[:, 0], -uav.max_steer, uav.max_steer),
                 np.clip(a[:, 1], -uav.max_throttle, uav.max_throttle))

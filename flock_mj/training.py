@@ -58,7 +58,7 @@ class TrainConfig:
         check_int("TrainConfig", "checkpoint_every", self.checkpoint_every, 1)
 
 
-class TrainingDiverged(FlockError):
+class TrainingDivergedError(FlockError):
     """A loss became NaN or infinite; nothing from the bad episode was written."""
 
 
@@ -109,7 +109,7 @@ class Trainer:
             noise = self.rng.normal(0.0, self._noise_std, size=(k, 2))
             mu = agent.act(state)
             if not np.isfinite(mu).all():
-                raise TrainingDiverged(
+                raise TrainingDivergedError(
                     f"non-finite loss in episode {self.episode + 1}: the actor outputs "
                     f"{mu.tolist()} at step {steps + 1}, after update {self.updates + updates}; "
                     f"the last good checkpoint {self.ckpt_path} was left untouched")
@@ -131,7 +131,7 @@ class Trainer:
         outcome = env.task.outcome()
         means = (sums / max(updates, 1)).tolist()
         if updates and not all(np.isfinite(means)):
-            raise TrainingDiverged(
+            raise TrainingDivergedError(
                 f"non-finite loss in episode {self.episode + 1} (updates {self.updates + 1}-"
                 f"{self.updates + updates}): critic {means[0]}, actor {means[1]}, Q {means[2]}; "
                 f"the last good checkpoint {self.ckpt_path} was left untouched")
@@ -218,7 +218,7 @@ def train(config: TrainConfig, resume: bool = False) -> Trainer:
 
     Raises:
         CheckpointError: `resume` without a usable checkpoint, or a fresh run over an old one.
-        TrainingDiverged: a loss became non-finite (the last checkpoint stays valid).
+        TrainingDivergedError: a loss became non-finite (the last checkpoint stays valid).
     """
     trainer = Trainer(config)
     log_path = trainer.run_dir / "log.csv"

@@ -1,4 +1,6 @@
-"""Procedural city generation: a pure, seeded function from a world config to buildings, start and target."""
+"""Procedural city generation: a pure, seeded function from a world config to buildings, start
+and target.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ class WorldConfig:
     side: float = 1414.0
     """Side of the square city; 1414 m gives the paper's 2 km^2 (§3.1)."""
     num_buildings: int = 120
-    """Buildings per episode: 74% of straight start-target lines then meet a tall one (300 seeds)."""
+    """Buildings per episode: 74% of straight start-target lines meet a tall one (300 seeds)."""
     height_range: tuple[float, float] = (30.0, 200.0)
     """Building heights are U(30, 200) m (§3.1)."""
     radius_range: tuple[float, float] = (10.0, 30.0)

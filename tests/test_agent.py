@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from flock_mj.agent import networks as nets
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from flock_mj.agent.ddpg import FlockingDDPG
 from flock_mj.agent.policy import ActorPolicy
 from flock_mj.errors import CheckpointError, ConfigError
 from flock_mj.rollout import run_episode
-from flock_mj.training import Trainer, TrainingDiverged, train, train_config
+from flock_mj.training import Trainer, TrainingDivergedError, train, train_config
 
 OPEN = {"side": 400.0, "edge_margin": 50.0, "min_start_target_distance": 250.0,
         "heading_noise": 0.0}
@@ -94,7 +95,7 @@ def test_nan_loss_stops_training_and_keeps_the_last_checkpoint(tmp_path, monkeyp
         return original(self, state, action, reward, next_state, done)
 
     monkeypatch.setattr(ReplayBuffer, "add", poisoned)
-    with pytest.raises(TrainingDiverged, match=r"non-finite loss in episode \d"):
+    with pytest.raises(TrainingDivergedError, match=r"non-finite loss in episode \d"):
         train(train_config(tiny(tmp_path / "nan", episodes=8)))
     saved = checkpoint.load(tmp_path / "nan" / "checkpoint.pt", (checkpoint.TRAIN_FORMAT,))
     assert saved["episode"] >= 2 and torch.isfinite(saved["agent"]["actor"]).all()
@@ -156,7 +157,7 @@ def test_policy_checkpoint_rebuilds_network_and_task(policy_file):
 
 
 def test_missing_checkpoint(tmp_path):
-    with pytest.raises(CheckpointError, match="nope.pt"):
+    with pytest.raises(CheckpointError, match=r"nope\.pt"):
         flock_mj.load_policy(str(tmp_path / "nope.pt"))
 
 
@@ -170,7 +171,7 @@ def test_truncated_checkpoint(tmp_path, policy_file):
 def test_not_a_checkpoint(tmp_path):
     bad = tmp_path / "notes.pt"
     bad.write_text("hello, I am not a checkpoint")
-    with pytest.raises(CheckpointError, match="notes.pt"):
+    with pytest.raises(CheckpointError, match=r"notes\.pt"):
         flock_mj.load_policy(str(bad))
     other = tmp_path / "other.pt"
     torch.save({"weights": torch.zeros(3)}, other)
@@ -186,7 +187,7 @@ class _Evil:
 def test_pickled_code_is_never_executed(tmp_path, capsys):
     bad = tmp_path / "evil.pt"
     torch.save({"format": checkpoint.POLICY_FORMAT, "payload": _Evil()}, bad)
-    with pytest.raises(CheckpointError, match="evil.pt"):
+    with pytest.raises(CheckpointError, match=r"evil\.pt"):
         flock_mj.load_policy(str(bad))
     assert "pickled code ran" not in capsys.readouterr().out
 
@@ -204,11 +205,8 @@ def test_atomic_save_leaves_old_file_on_failure(tmp_path):
     path = tmp_path / "c.pt"
     checkpoint.save_atomic({"format": "x", "v": torch.ones(2)}, path)
 
-    class Unsaveable:
-        pass
-
-    with pytest.raises(Exception):
-        checkpoint.save_atomic({"format": "x", "v": Unsaveable(), "w": lambda: 0}, path)
+    with pytest.raises((AttributeError, TypeError, pickle.PicklingError)):
+        checkpoint.save_atomic({"format": "x", "w": lambda: 0}, path)
     assert torch.equal(torch.load(path, weights_only=True)["v"], torch.ones(2))
     assert [p.name for p in tmp_path.iterdir()] == ["c.pt"]
 

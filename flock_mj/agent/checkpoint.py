@@ -6,12 +6,15 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
 from flock_mj.errors import CheckpointError
+
+if TYPE_CHECKING:
+    from flock_mj.agent.policy import ActorPolicy
 
 TRAIN_FORMAT = "flock_mj.train/1"
 POLICY_FORMAT = "flock_mj.policy/1"
@@ -94,7 +97,7 @@ def rng_from_json(rng: np.random.Generator | np.random.RandomState, text: str) -
         rng.set_state(state)
 
 
-def load_actor_policy(path: str | Path):  # type: ignore[no-untyped-def]
+def load_actor_policy(path: str | Path) -> ActorPolicy:
     """A policy from a policy or training checkpoint (see `flock_mj.agent.policy`)."""
     from flock_mj.agent.policy import ActorPolicy
 

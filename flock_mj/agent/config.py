@@ -1,4 +1,6 @@
-"""Hyperparameters of Flocking-DDPG: the paper's where it gives them, DDPG's (Lillicrap et al. 2015) elsewhere."""
+"""Hyperparameters of Flocking-DDPG: the paper's where it gives them, DDPG's (Lillicrap et al.
+2015) elsewhere.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""Flocking-DDPG's learner: shared actor and critic, their targets, and one update per call (Table 1)."""
+"""Flocking-DDPG's learner: shared actor and critic, their targets, and one update per call
+(Table 1).
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""A trained actor as a policy: numpy inference, any flock size, actions in the action spec's units."""
+"""A trained actor as a policy: any flock size, actions in the action spec's units."""
 
 from __future__ import annotations
 
@@ -22,20 +22,21 @@ class ActorPolicy:
     def __init__(self, actor: np.ndarray, agent: DDPGConfig, task: TaskConfig,
                  meta: Mapping[str, Any] | None = None):
         layout = networks.actor_layout(STATE_SIZE, agent.hidden, 2)
-        views = layout.views(torch.from_numpy(actor.astype(np.float32)))
-        self._w = [views[k].numpy() for k in ("w1", "b1", "w2", "b2", "w3", "b3")]
+        self._flat = torch.from_numpy(np.array(actor, dtype=np.float32))
+        self._views = layout.views(self._flat)
         self.agent_config = agent
         self.task_config = task
         """The task the actor was trained on (flock size, protocol, reward)."""
         self.meta = dict(meta or {})
         self._scale = np.array([task.uav.max_steer, task.uav.max_throttle])
 
+    @torch.inference_mode()
     def normalised(self, state: np.ndarray) -> np.ndarray:
-        """mu(s) in [-1, 1] for (K, 17) states."""
-        w1, b1, w2, b2, w3, b3 = self._w
-        h = np.maximum(state @ w1 + b1, 0.0)
-        h = np.maximum(h @ w2 + b2, 0.0)
-        return np.tanh(h @ w3 + b3)
+        """mu(s) in [-1, 1] for (K, 17) states (the training forward pass, without noise)."""
+        # torch, not numpy: numpy's multi-threaded BLAS was 50x slower on these small
+        # matrices when the machine was loaded (24 ms against 0.4 ms per call, K = 10).
+        state = np.ascontiguousarray(state, dtype=np.float32)
+        return networks.actor_forward(self._views, torch.from_numpy(state)).action.numpy()
 
     def __call__(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         return self.normalised(np.asarray(obs["state"], np.float32)).astype(np.float64) \

@@ -1,4 +1,6 @@
-"""A plain eager-PyTorch DDPG of the same networks: the benchmark baseline and the gradient oracle."""
+"""A plain eager-PyTorch DDPG of the same networks: the benchmark baseline and the gradient
+oracle.
+"""
 
 from __future__ import annotations
 

@@ -59,8 +59,8 @@ class ReplayBuffer:
         return Batch(*(torch.from_numpy(getattr(self, f)[idx]) for f in self.FIELDS))
 
     def state_dict(self) -> dict[str, torch.Tensor | int]:
-        out: dict[str, torch.Tensor | int] = {f: torch.from_numpy(getattr(self, f)[:self.size].copy())
-                                              for f in self.FIELDS}
+        out: dict[str, torch.Tensor | int] = {
+            f: torch.from_numpy(getattr(self, f)[:self.size].copy()) for f in self.FIELDS}
         out["ptr"], out["size"] = self.ptr, self.size
         return out
 

@@ -1,0 +1,107 @@
+"""Benchmarks env.step against MuJoCo's bare sensing call, and reset, for several flock sizes.
+
+    python scripts/benchmark_env.py [--uavs 3 7 20 50] [--steps 2000] [--policy greedy]
+
+For each K it loads the default "navigate" city and times, interleaved in rounds: `env.step`
+(actions computed outside the timed call; resets at episode ends are not timed), and
+`mj_kinematics + mj_sensorPos` on the same compiled model, the MuJoCo work a step cannot avoid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable, Mapping
+
+import dm_env
+import mujoco
+import numpy as np
+
+import flock_mj
+from flock_mj.controllers import GreedyController, RandomController
+from flock_mj.suite import FlockEnvironment
+
+Policy = Callable[[Mapping[str, np.ndarray]], np.ndarray]
+
+
+def time_steps(env: FlockEnvironment, policy: Policy, ts: dm_env.TimeStep, n: int
+               ) -> tuple[float, dm_env.TimeStep]:
+    """Seconds spent inside `n` env.step calls; resets at episode ends are left out."""
+    total = 0.0
+    for _ in range(n):
+        if ts.last():
+            ts = env.reset()
+        action = policy(ts.observation)
+        t0 = time.perf_counter()
+        ts = env.step(action)
+        total += time.perf_counter() - t0
+    return total, ts
+
+
+def time_sensing(env: FlockEnvironment, n: int) -> float:
+    """Seconds for `n` bare MuJoCo sensing calls on the environment's current model."""
+    m, d = env.physics.model.ptr, env.physics.data.ptr
+    kinematics, sensor_pos = mujoco.mj_kinematics, mujoco.mj_sensorPos
+    t0 = time.perf_counter()
+    for _ in range(n):
+        kinematics(m, d)
+        sensor_pos(m, d)
+    return time.perf_counter() - t0
+
+
+def benchmark(num_uavs: int, steps: int, rounds: int, policy_name: str, seed: int
+              ) -> dict[str, float]:
+    env = flock_mj.load("navigate", {"random": seed, "num_uavs": num_uavs})
+    uav = env.task.config.uav
+    policy: Policy = (GreedyController(max_steer=uav.max_steer, max_throttle=uav.max_throttle)
+                      if policy_name == "greedy" else RandomController(seed, uav.max_steer,
+                                                                       uav.max_throttle))
+    reset_s = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        ts = env.reset()
+        reset_s.append(time.perf_counter() - t0)
+    _, ts = time_steps(env, policy, ts, 50)  # warm-up: numba, caches
+    time_sensing(env, 50)
+    step_s = sense_s = 0.0
+    per_round = max(steps // rounds, 1)
+    for _ in range(rounds):  # interleaved, so that load changes hit both alike
+        dt, ts = time_steps(env, policy, ts, per_round)
+        step_s += dt
+        sense_s += time_sensing(env, per_round)
+    n = per_round * rounds
+    return {
+        "K": num_uavs,
+        "buildings_in_rays": len(env.physics.tall_buildings()),
+        "step_us": 1e6 * step_s / n,
+        "sense_us": 1e6 * sense_s / n,
+        "step_kups": num_uavs * n / step_s / 1e3,
+        "sense_kups": num_uavs * n / sense_s / 1e3,
+        "ratio": step_s / sense_s,
+        "reset_ms": 1e3 * float(np.median(reset_s)),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--uavs", type=int, nargs="+", default=[3, 7, 20, 50])
+    parser.add_argument("--steps", type=int, default=2000, help="timed steps per K")
+    parser.add_argument("--rounds", type=int, default=10, help="interleaving rounds per K")
+    parser.add_argument("--policy", choices=["greedy", "random"], default="greedy")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    print(f"navigate city, {args.steps} timed steps per K, policy={args.policy}; kUps: thousand "
+          "UAV-steps/s; tall N: buildings the rays test (last city)")
+    header = (f"{'K':>4} {'tall N':>7} {'env.step µs':>12} {'sensing µs':>11} "
+              f"{'env.step kUps':>14} {'sensing kUps':>13} {'step/sense':>11} {'reset ms':>9}")
+    print(header)
+    print("-" * len(header))
+    for k in args.uavs:
+        r = benchmark(k, args.steps, args.rounds, args.policy, args.seed)
+        print(f"{r['K']:>4} {r['buildings_in_rays']:>7} {r['step_us']:>12.1f} "
+              f"{r['sense_us']:>11.1f} {r['step_kups']:>14.1f} {r['sense_kups']:>13.1f} "
+              f"{r['ratio']:>11.2f} {r['reset_ms']:>9.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,130 @@
+"""ClassicFlocking: Olfati-Saber's functions, sensing limits, and flights that must succeed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import flock_mj
+from flock_mj import task as task_module
+from flock_mj.classic import ClassicConfig, ClassicFlocking, bump, phi, sigma_norm
+from flock_mj.controllers import GreedyController
+from flock_mj.metrics import pairwise_distances
+from flock_mj.rollout import run_episode
+from flock_mj.world import City
+
+
+def _obs(position, heading, speed, active=None, ranges=None, target=(1000.0, 0.0)):
+    position = np.asarray(position, dtype=float)
+    k = len(position)
+    return {
+        "position": position,
+        "heading": np.asarray(heading, dtype=float),
+        "speed": np.asarray(speed, dtype=float),
+        "active": np.ones(k, np.float32) if active is None else np.asarray(active, np.float32),
+        "ranges": np.full((k, 9), 100.0) if ranges is None else np.asarray(ranges, float),
+        "target": np.asarray(target, dtype=float),
+        "state": np.zeros((k, 17), np.float32),
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# Olfati-Saber's scalar functions
+def test_sigma_norm_bump_and_phi_match_their_definitions():
+    z = np.array([0.0, 3.0, 20.0])
+    np.testing.assert_allclose(sigma_norm(z, 0.1), (np.sqrt(1 + 0.1 * z**2) - 1) / 0.1)
+    np.testing.assert_allclose(bump(np.array([0.0, 0.1, 0.6, 1.0, 1.5]), 0.2),
+                               [1.0, 1.0, 0.5, 0.0, 0.0], atol=1e-12)
+    assert phi(np.array(0.0), 5.0, 20.0) == pytest.approx(0.0, abs=1e-12)
+    assert phi(np.array(1e6), 5.0, 20.0) == pytest.approx(5.0, rel=1e-6)
+    assert phi(np.array(-1e6), 5.0, 20.0) == pytest.approx(-20.0, rel=1e-6)
+
+
+# ----------------------------------------------------------------------------------------------
+# Registry, shapes and what the controller may sense
+def test_load_policy_returns_it_and_rejects_unknown_gains():
+    policy = flock_mj.load_policy("classic", c1_beta=4.0)
+    assert isinstance(policy, ClassicFlocking)
+    assert policy.config.c1_beta == 4.0
+    with pytest.raises(flock_mj.ConfigError):
+        flock_mj.load_policy("classic", no_such_gain=1.0)
+    with pytest.raises(flock_mj.ConfigError):
+        ClassicFlocking(epsilon=-1.0)
+
+
+@pytest.mark.parametrize("k", [1, 3, 50])
+def test_acts_with_the_right_shape_within_the_action_box(k):
+    env = flock_mj.load("navigate_open", {"num_uavs": k, "random": 0})
+    ts = env.reset()
+    policy = flock_mj.load_policy("classic")
+    spec = env.action_spec()
+    for _ in range(3):
+        action = policy(ts.observation)
+        assert action.shape == (k, 2)
+        assert np.all(action >= spec.minimum) and np.all(action <= spec.maximum)
+        ts = env.step(action)
+
+
+def test_ignores_uavs_beyond_the_sensing_radius_and_inactive_ones():
+    policy = ClassicFlocking(sensing_radius=60.0)
+    alone = policy(_obs([[0.0, 0.0]], [0.0], [5.0]))[0]
+    # A UAV 70 m away, flying across: out of sensing range, so no effect.
+    far = policy(_obs([[0.0, 0.0], [0.0, 70.0]], [0.0, -1.0], [5.0, 9.0]))[0]
+    np.testing.assert_allclose(far, alone)
+    # The same UAV at 30 m, active, pulls; once it has arrived (inactive) it does not.
+    near = _obs([[0.0, 0.0], [0.0, 30.0]], [0.0, -1.0], [5.0, 9.0])
+    assert not np.allclose(policy(near)[0], alone)
+    near["active"][1] = 0.0
+    np.testing.assert_allclose(policy(near)[0], alone)
+
+
+def test_turns_away_from_a_rangefinder_hit():
+    ranges = np.full((1, 9), 100.0)
+    ranges[0, 6] = 12.0  # left of the heading, 45 degrees
+    steer = ClassicFlocking()(_obs([[0.0, 0.0]], [0.0], [6.0], ranges=ranges))[0, 0]
+    assert steer < -0.05  # to the right
+
+
+# ----------------------------------------------------------------------------------------------
+# Flights
+def _one_building_city(config, num_uavs, arrival_radius, random):
+    """Start at (100, 400) heading +x, target at (700, 400), a tall 30 m building dead ahead."""
+    return City(buildings=np.array([[400.0, 400.0, 30.0, 150.0]]),
+                start_positions=np.array([[100.0, 400.0]]), start_headings=np.zeros(1),
+                target=np.array([700.0, 400.0]), side=800.0)
+
+
+def test_flies_around_a_building_in_the_way_to_the_target(monkeypatch):
+    monkeypatch.setattr(task_module, "generate_city", _one_building_city)
+    env = flock_mj.load("navigate_open", {"num_uavs": 1, "random": 0})
+    greedy, _ = run_episode(env, GreedyController())
+    assert greedy.crashed == 1  # the building does block the straight line
+    result, rec = run_episode(env, flock_mj.load_policy("classic"), record=True)
+    assert rec is not None
+    assert result.success and result.crashed == 0
+    clearance = np.hypot(*(rec.positions[:, 0] - [400.0, 400.0]).T) - 30.0
+    assert clearance.min() > 3.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_keeps_three_uavs_apart_in_open_space_while_reaching_the_target(seed):
+    env = flock_mj.load("navigate_open", {"num_uavs": 3, "random": seed})
+    result, rec = run_episode(env, flock_mj.load_policy("classic"), record=True)
+    assert rec is not None
+    assert result.success and result.collided == 0
+    closest = math.inf
+    for pos, active in zip(rec.positions, rec.active, strict=True):
+        if active.sum() >= 2:
+            d = pairwise_distances(pos[active])
+            np.fill_diagonal(d, np.inf)
+            closest = min(closest, float(d.min()))
+    assert closest > 5.0
+    assert result.cohesion > 0.9
+
+
+def test_config_defaults_are_valid_and_frozen():
+    config = ClassicConfig()
+    with pytest.raises(AttributeError):
+        config.c1_alpha = 1.0  # type: ignore[misc]

@@ -1,0 +1,163 @@
+"""Seeded determinism, the compiled MJCF (names, buildings), and how built-up the city is."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+from env_helpers import make
+
+import flock_mj
+from flock_mj.controllers import GreedyController
+from flock_mj.suite import FlockEnvironment
+from flock_mj.world import generate_city
+
+
+def _trajectory(env: FlockEnvironment, steps: int = 40) -> list[dict[str, np.ndarray]]:
+    greedy = GreedyController()
+    ts = env.reset()
+    observations = [ts.observation]
+    for t in range(steps):
+        action = greedy(ts.observation) + 0.1 * np.sin(t)  # vary the actions a little
+        ts = env.step(action)
+        observations.append(ts.observation)
+        if ts.last():
+            break
+    return observations
+
+
+def test_same_seed_same_city_and_trajectory() -> None:
+    a = flock_mj.load("navigate", {"random": 21, "num_uavs": 5})
+    b = flock_mj.load("navigate", {"random": 21, "num_uavs": 5})
+    traj_a, traj_b = _trajectory(a), _trajectory(b)
+    np.testing.assert_array_equal(a.physics.buildings(), b.physics.buildings())
+    assert len(traj_a) == len(traj_b) > 10
+    for oa, ob in zip(traj_a, traj_b, strict=True):
+        assert oa.keys() == ob.keys()
+        for key in oa:
+            np.testing.assert_array_equal(oa[key], ob[key], err_msg=key)
+    # The trajectory is not trivial: the flock moved.
+    assert np.abs(traj_a[-1]["position"] - traj_a[0]["position"]).max() > 50.0
+
+
+def test_second_reset_and_other_seed_give_new_cities() -> None:
+    env = flock_mj.load("navigate", {"random": 22})
+    other = flock_mj.load("navigate", {"random": 23})
+
+    def city(e: FlockEnvironment) -> tuple[np.ndarray, ...]:
+        e.reset()
+        return e.physics.buildings(), e.physics.uav_positions(), e.physics.target_position()
+
+    first, second, third = city(env), city(env), city(other)
+    for x, y in ((first, second), (first, third), (second, third)):
+        for u, v in zip(x, y, strict=True):
+            assert u.shape == v.shape and not np.allclose(u, v)
+
+
+def test_observations_share_no_memory() -> None:
+    env = make("navigate", 24)
+    ts1 = env.step(np.zeros((3, 2)))
+    ts2 = env.step(np.zeros((3, 2)))
+    for key in ts1.observation:
+        assert not np.shares_memory(ts1.observation[key], ts2.observation[key]), key
+
+
+_NAMED = {
+    "body": mujoco.mjtObj.mjOBJ_BODY, "geom": mujoco.mjtObj.mjOBJ_GEOM,
+    "site": mujoco.mjtObj.mjOBJ_SITE, "sensor": mujoco.mjtObj.mjOBJ_SENSOR,
+    "camera": mujoco.mjtObj.mjOBJ_CAMERA, "light": mujoco.mjtObj.mjOBJ_LIGHT,
+    "material": mujoco.mjtObj.mjOBJ_MATERIAL, "texture": mujoco.mjtObj.mjOBJ_TEXTURE,
+}
+
+
+@pytest.mark.parametrize("num_uavs", [1, 3, 7, 50])
+def test_mjcf_compiles_with_every_element_named(num_uavs: int) -> None:
+    env = make("navigate", 25, num_uavs=num_uavs)
+    m = env.physics.model.ptr
+    counts = {"body": m.nbody, "geom": m.ngeom, "site": m.nsite, "sensor": m.nsensor,
+              "camera": m.ncam, "light": m.nlight, "material": m.nmat, "texture": m.ntex}
+    for kind, n in counts.items():
+        assert n > 0, kind
+        first = 1 if kind == "body" else 0  # body 0 is MuJoCo's unnamed world
+        names = [mujoco.mj_id2name(m, _NAMED[kind], i) for i in range(first, n)]
+        assert all(names), f"unnamed {kind}: ids {[i for i, s in enumerate(names) if not s]}"
+        assert len(set(names)) == len(names), f"duplicate {kind} names"
+    k = num_uavs
+    assert m.nmocap == k + 1 and m.nsensor == 9 * k
+    for u in range(k):
+        assert m.body(f"uav_{u}").mocapid[0] == u
+        for j in range(9):
+            assert m.sensor(f"uav_{u}/rf_{j}").type[0] == mujoco.mjtSensor.mjSENS_RANGEFINDER
+            assert m.site(f"uav_{u}/rf_{j}").bodyid[0] == m.body(f"uav_{u}").id
+        # The UAV is drawn with sites only, so that no ray can hit it.
+        assert m.body(f"uav_{u}").geomnum[0] == 0
+    assert m.site("target").type[0] == mujoco.mjtGeom.mjGEOM_CYLINDER
+    for name in ("top", "follow"):
+        assert m.camera(name).id >= 0
+    tall = env.physics.buildings()[:, 3] > 100.0
+    assert m.ngeom == 1 + tall.sum()  # the ground and the tall buildings
+    assert env.physics.rangefinders().shape == (k, 9)
+
+
+def test_buildings_readout_equals_model() -> None:
+    env = make("navigate", 26)
+    m = env.physics.model.ptr
+    buildings = env.physics.buildings()
+    assert len(buildings) == env.task.config.world.num_buildings > 50
+    tall = 0
+    for i, (x, y, r, h) in enumerate(buildings):
+        name = f"building_{i}"
+        element = m.geom(name) if h > 100.0 else m.site(name)
+        if h > 100.0:
+            tall += 1
+            assert m.geom(name).type[0] == mujoco.mjtGeom.mjGEOM_CYLINDER
+            with pytest.raises(KeyError):
+                m.site(name)
+        else:
+            assert m.site(name).type[0] == mujoco.mjtGeom.mjGEOM_CYLINDER
+            with pytest.raises(KeyError):
+                m.geom(name)
+        np.testing.assert_allclose(element.pos, [x, y, h / 2], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(element.size[:2], [r, h / 2], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(env.physics.tall_buildings(), buildings[buildings[:, 3] > 100])
+    assert 0 < tall < len(buildings)
+    heights, radii = buildings[:, 3], buildings[:, 2]
+    assert heights.min() >= 30.0 and heights.max() <= 200.0  # U(30, 200), §3.1
+    assert radii.min() >= 10.0 and radii.max() <= 30.0
+    assert buildings[:, :2].min() >= 0.0 and buildings[:, :2].max() <= 1414.0
+
+
+def test_start_and_target_are_clear_of_buildings() -> None:
+    env = flock_mj.load("navigate", {"random": 27, "num_uavs": 7})
+    for _ in range(5):
+        env.reset()
+        b = env.physics.buildings()
+        for p in (*env.physics.uav_positions(), env.physics.target_position()):
+            assert (np.hypot(*(b[:, :2] - p).T) - b[:, 2]).min() > 20.0
+        centre = env.physics.uav_positions().mean(axis=0)
+        assert np.hypot(*(env.physics.target_position() - centre)) >= 800.0
+
+
+def _segment_meets_circle(a: np.ndarray, b: np.ndarray, circles: np.ndarray) -> bool:
+    ab = b - a
+    s = np.clip(((circles[:, :2] - a) @ ab) / (ab @ ab), 0.0, 1.0)
+    closest = a + s[:, None] * ab
+    return bool(np.any(np.hypot(*(circles[:, :2] - closest).T) < circles[:, 2]))
+
+
+def test_default_city_is_complex() -> None:
+    """Straight lines from the start cluster's centre to the target meet a building taller than
+    100 m in 71% of the first episodes of seeds 0-199 (measured 142 of 200, with 120 buildings);
+    at least 70% must. The city is drawn without compiling it, exactly as reset draws it."""
+    config = flock_mj.load("navigate").task.config
+    env = make("navigate", 5)
+    city = generate_city(config.world, config.num_uavs, config.arrival_radius,
+                         np.random.RandomState(5))
+    np.testing.assert_array_equal(city.buildings, env.physics.buildings())  # same draw as reset
+    blocked = 0
+    for seed in range(200):
+        city = generate_city(config.world, config.num_uavs, config.arrival_radius,
+                             np.random.RandomState(seed))
+        tall = city.buildings[city.buildings[:, 3] > config.uav.altitude]
+        blocked += _segment_meets_circle(city.start_positions.mean(axis=0), city.target, tall)
+    assert blocked >= 140, f"only {blocked} of 200 start-target lines meet a tall building"
