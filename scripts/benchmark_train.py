@@ -1,4 +1,6 @@
-"""ms per gradient update: flock_mj's Flocking-DDPG next to plain eager PyTorch DDPG, and per training step."""
+"""ms per gradient update: flock_mj's Flocking-DDPG next to plain eager PyTorch DDPG, and per
+training step.
+"""
 
 from __future__ import annotations
 

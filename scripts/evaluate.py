@@ -1,4 +1,6 @@
-"""Evaluate policies on held-out cities; writes Markdown and JSON (the README's Table 2 comes from here)."""
+"""Evaluate policies on held-out cities; writes Markdown and JSON (the README's Table 2 comes
+from here).
+"""
 
 from __future__ import annotations
 

@@ -1,8 +1,11 @@
-"""Generalisation study: controllers x flock sizes on held-out cities; resumable; writes table, JSON, plot."""
+"""Generalisation study: controllers x flock sizes on held-out cities; resumable; writes table,
+JSON, plot.
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from flock_mj.evaluation import EVAL_SEED_START
 from flock_mj.study import CONTROLLERS, SIZES, run_study
@@ -20,7 +23,7 @@ def main() -> None:
     args = parser.parse_args()
     run_study(args.out, args.controllers, args.sizes, args.episodes, args.task,
               args.seed_start, args.workers)
-    print(open(f"{args.out}/study.md").read())
+    print((Path(args.out) / "study.md").read_text())
     print(f"written: {args.out}/study.md, study.json, success_vs_size.png")
 
 

@@ -1,4 +1,6 @@
-"""Train Flocking-DDPG. Every TrainConfig field is a flag, e.g. --task.protocol II --agent.tau 0.005."""
+"""Train Flocking-DDPG. Every TrainConfig field is a flag, e.g. --task.protocol II --agent.tau
+0.005.
+"""
 
 from __future__ import annotations
 
