@@ -22,10 +22,11 @@ class RewardConfig:
     speed_ref: float = 10.0
     """Eq. (2)."""
     mutual_shape: str = "peaked"
-    """Eq. (3) middle branch: "printed" 3 e^{0.05 (d - 20)}, or "peaked" 3 e^{-0.05 |d - 20|}
-    (PAPER-NOTES 2; the default was picked from measured results, see README)."""
-    mutual_amplitude: float = 3.0
-    """Eq. (3): the 3 in 3 e^{...}."""
+    """Eq. (3) middle branch: "printed" 3 e^{0.05 (d - 20)}, or "peaked" 3 e^{-0.05 |d - 20|},
+    which peaks at the 20 m the text asks for (PAPER-NOTES 2; measured: README)."""
+    mutual_amplitude: float = 1.5
+    """Eq. (3): the 3 in 3 e^{...}. Default 1.5, half the paper's: at 3, a flock hovering in
+    formation earns as much per step as one flying to the target (README, Decisions)."""
     mutual_rate: float = 0.05
     """Eq. (3): the 0.05 in the exponent."""
     mutual_ideal: float = 20.0
@@ -42,10 +43,11 @@ class RewardConfig:
     """Eq. (4)."""
     step_penalty: float = -3.0
     """r_s = -3 per transition (§2.3)."""
-    arrival_reward: float = 0.0
-    """Added once when a UAV arrives. 0 in the paper."""
-    crash_reward: float = 0.0
-    """Added once when a UAV crashes. 0 in the paper."""
+    arrival_reward: float = 100.0
+    """Added once when a UAV arrives; the paper has none (0). Without it, arriving (which ends
+    the UAV's reward stream) is worth no more than circling next to the target."""
+    crash_reward: float = -100.0
+    """Added once when a UAV crashes; the paper has none (0)."""
 
     def __post_init__(self) -> None:
         name = "RewardConfig"
@@ -57,6 +59,11 @@ class RewardConfig:
                      "step_penalty", "arrival_reward", "crash_reward"):
             check_range(name, attr, getattr(self, attr))
 
+
+PAPER_REWARD = {"mutual_shape": "printed", "mutual_amplitude": 3.0, "arrival_reward": 0.0,
+                "crash_reward": 0.0}
+"""The reward exactly as printed (eqs. 2-5, eq. 2's sign fixed): `reward=PAPER_REWARD` in
+task_kwargs, or the flags in the README's paper-faithful command."""
 
 TERMS = ("transition", "mutual", "obstacle", "step", "arrival", "crash")
 """Names of the reward terms, in the order they are summed (rows of `terms`)."""

@@ -83,8 +83,9 @@ def plot_success(cells: Sequence[Cell], path: Path) -> None:
         mine = sorted((c for c in cells if c.policy == policy), key=lambda c: c.num_uavs)
         ks = [c.num_uavs for c in mine]
         rate = [100 * c.success_rate for c in mine]
-        lo = [100 * (c.success_rate - c.success_ci[0]) for c in mine]
-        hi = [100 * (c.success_ci[1] - c.success_rate) for c in mine]
+        # max(0, .): at 0% or 100% the interval's end equals the rate up to rounding.
+        lo = [max(0.0, 100 * (c.success_rate - c.success_ci[0])) for c in mine]
+        hi = [max(0.0, 100 * (c.success_ci[1] - c.success_rate)) for c in mine]
         ax.errorbar(ks, rate, yerr=[lo, hi], marker="o", capsize=3, label=policy)
     ax.set_xscale("log")
     ax.set_xticks(sorted({c.num_uavs for c in cells}))

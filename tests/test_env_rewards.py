@@ -13,9 +13,11 @@ from flock_mj.controllers import GreedyController
 from flock_mj.suite import FlockEnvironment
 
 SHAPES = {
-    "printed": lambda d: 3.0 * math.exp(0.05 * (d - 20.0)),
-    "peaked": lambda d: 3.0 * math.exp(-0.05 * abs(d - 20.0)),
+    "printed": lambda d, a=3.0: a * math.exp(0.05 * (d - 20.0)),
+    "peaked": lambda d, a=3.0: a * math.exp(-0.05 * abs(d - 20.0)),
 }
+PAPER_AMPLITUDE = {"mutual_amplitude": 3.0}
+"""The paper's eq. (3) amplitude; the hand computations below use it (the default is 1.5)."""
 
 
 def _step_terms(env: FlockEnvironment, action: np.ndarray | None = None
@@ -37,7 +39,7 @@ def _hand_mutual(d: float, shape: str) -> float:
 @pytest.mark.parametrize("shape", ["printed", "peaked"])
 @pytest.mark.parametrize("d", [3.0, 9.9, 10.1, 15.0, 20.0, 35.0, 49.9, 50.1, 80.0])
 def test_mutual_one_neighbour(shape: str, d: float) -> None:
-    env = make("navigate_open", 0, num_uavs=2, reward={"mutual_shape": shape})
+    env = make("navigate_open", 0, num_uavs=2, reward={"mutual_shape": shape, **PAPER_AMPLITUDE})
     c = env.physics.uav_positions().mean(axis=0)
     # Face to face on the x axis, at rest: each is the other's only (right-slot) neighbour.
     teleport(env, [c, c + np.array([d, 0.0])], [0.0, math.pi])
@@ -55,7 +57,7 @@ def test_mutual_two_neighbours(shape: str) -> None:
     """UAV 0 has UAV 1 20 m on its left and UAV 2 30 m on its right; UAVs 1 and 2 (heading +x
     too) each see one neighbour on one side and nothing on the other."""
     f = SHAPES[shape]
-    env = make("navigate_open", 1, num_uavs=3, reward={"mutual_shape": shape})
+    env = make("navigate_open", 1, num_uavs=3, reward={"mutual_shape": shape, **PAPER_AMPLITUDE})
     c = env.physics.uav_positions().mean(axis=0)
     teleport(env, c + np.array([[0.0, 0.0], [0.0, 20.0], [0.0, -30.0]]), np.zeros(3))
     np.testing.assert_array_equal(env.task.neighbours(), [[1, 2], [-1, 0], [0, -1]])
@@ -133,7 +135,7 @@ def test_transition_sideways_with_steering() -> None:
 
 
 def test_terms_sum_to_reward_in_the_city() -> None:
-    env = make("navigate", 6, num_uavs=7)
+    env = make("navigate", 6, num_uavs=7, reward=dict(rewards.PAPER_REWARD))
     assert tuple(env.task.reward_terms()) == rewards.TERMS
     greedy = GreedyController()
     ts = env.reset()
@@ -149,7 +151,7 @@ def test_terms_sum_to_reward_in_the_city() -> None:
             break
     # In a real flight the progress, spacing and step terms all take part.
     assert nonzero["transition"] > 0 and nonzero["mutual"] > 0 and nonzero["step"] > 0
-    assert nonzero["arrival"] == nonzero["crash"] == 0  # both 0 in the paper
+    assert nonzero["arrival"] == nonzero["crash"] == 0  # both 0 in the paper's reward
 
 
 def test_configured_step_penalty() -> None:

@@ -20,7 +20,7 @@ from flock_mj.rollout import run_episode
 from flock_mj.training import Trainer, TrainingDivergedError, train, train_config
 
 OPEN = {"side": 400.0, "edge_margin": 50.0, "min_start_target_distance": 250.0,
-        "heading_noise": 0.0}
+        "heading_noise": 0.0, "initial_speed": 0.0}
 
 
 def tiny(run_dir: Path, **overrides) -> dict:

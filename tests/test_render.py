@@ -1,0 +1,186 @@
+"""Rendering: MP4 frames and size, moving and non-blank frames, UAV markers and trails on the pixels
+the top camera projects them to, the follow camera's anchor, both GL backends, argument checks."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+import flock_mj
+from flock_mj.controllers import GreedyController
+from flock_mj.errors import ConfigError
+from flock_mj.gl import probe_backend
+from flock_mj.mjcf import UAV_COLOURS
+from flock_mj.rendering import FlockRenderer, render_episode
+from flock_mj.rollout import Recording
+from flock_mj.suite import FlockEnvironment
+
+FRAMES = 12
+W, H = 160, 120
+
+
+def _env(task: str = "navigate_open", k: int = 3, seed: int = 1) -> FlockEnvironment:
+    return flock_mj.load(task, {"num_uavs": k, "random": seed})
+
+
+def _frames(path: Path) -> list[np.ndarray]:
+    """Every frame of a video, decoded by imageio-ffmpeg."""
+    return [np.asarray(f) for f in imageio.mimread(path, memtest=False)]
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory: pytest.TempPathFactory) -> tuple[Recording, list[np.ndarray]]:
+    path = tmp_path_factory.mktemp("video") / "episode.mp4"
+    _, recording = render_episode(_env(), GreedyController(), path, camera="both", width=W,
+                                  height=H, max_steps=FRAMES - 1, progress=False)
+    return recording, _frames(path)
+
+
+def test_mp4_has_requested_frames_and_size(video: tuple[Recording, list[np.ndarray]]) -> None:
+    recording, frames = video
+    assert len(frames) == FRAMES
+    assert all(f.shape == (H, 2 * W, 3) for f in frames)  # "both": two W x H views
+    assert recording.positions.shape[0] == FRAMES
+
+
+def test_frames_are_not_blank_and_change(video: tuple[Recording, list[np.ndarray]]) -> None:
+    recording, frames = video
+    for f in frames:
+        assert f.std() > 10, "a flat (blank or black) frame"
+        assert (f.max(axis=2) < 10).mean() < 0.3, "mostly black"
+    moved = np.hypot(*(recording.positions[-1] - recording.positions[0]).T)
+    assert moved.min() > 10.0  # the flock did move...
+    for a, b in itertools.pairwise(frames):  # ... and so does every frame
+        assert np.abs(a.astype(int) - b.astype(int)).max() > 30
+
+
+def _top_projection(env: FlockEnvironment, xyz: np.ndarray, width: int, height: int
+                    ) -> np.ndarray:
+    """(n, 2) pixel (col, row) of world points in the `top` camera: straight down from its
+    position, fovy 45, image x along world +x and image up along world +y."""
+    m = env.physics.model.ptr
+    cam = m.cam_pos[m.camera("top").id]
+    f = (height / 2) / math.tan(math.radians(45) / 2)
+    depth = cam[2] - xyz[:, 2]
+    col = width / 2 + f * (xyz[:, 0] - cam[0]) / depth
+    row = height / 2 - f * (xyz[:, 1] - cam[1]) / depth
+    return np.column_stack([col, row])
+
+
+def _colour_near(img: np.ndarray, col: float, row: float, rgb: np.ndarray, radius: int = 1
+                 ) -> float:
+    """Smallest colour distance to `rgb` (0..255) in a (2r+1)^2 window around a pixel."""
+    c, r = int(col), int(row)
+    patch = img[max(r - radius, 0):r + radius + 1, max(c - radius, 0):c + radius + 1]
+    return float(np.linalg.norm(patch.astype(float) - rgb, axis=2).min())
+
+
+@pytest.mark.parametrize("task", ["navigate_open", "navigate"])
+def test_uavs_visible_where_the_top_camera_projects_them(task: str) -> None:
+    env = _env(task, k=5, seed=2)
+    ts = env.reset()
+    policy = GreedyController()
+    for _ in range(4):
+        ts = env.step(policy(ts.observation))
+    alt = env.task.config.uav.altitude
+    pos = np.column_stack([env.physics.uav_positions(), np.full(5, alt)])
+    with FlockRenderer(env.physics, camera="top", width=640, height=480) as renderer:
+        img = renderer.frame()
+    assert img.shape == (480, 640, 3)
+    pix = _top_projection(env, pos, 640, 480)
+    for k, (col, row) in enumerate(pix):
+        rgb = np.array(UAV_COLOURS[k]) * 255
+        assert _colour_near(img, col, row, rgb) < 20, f"UAV {k} not drawn at pixel {col, row}"
+        # and not just anywhere: the point mirrored through the image centre shows no UAV
+        assert _colour_near(img, 640 - col, 480 - row, rgb, radius=3) > 60
+
+
+def test_trail_passes_through_the_start() -> None:
+    env = _env(k=3, seed=4)
+    ts = env.reset()
+    policy = GreedyController()
+    alt = env.task.config.uav.altitude
+    start = np.column_stack([env.physics.uav_positions(), np.full(3, alt)])
+    with FlockRenderer(env.physics, camera="top", width=640, height=480) as renderer:
+        renderer.frame()
+        for _ in range(15):
+            ts = env.step(policy(ts.observation))
+            img = renderer.frame()
+    moved = np.hypot(*(env.physics.uav_positions() - start[:, :2]).T)
+    assert moved.min() > 40.0  # the markers have left the start
+    for k, (col, row) in enumerate(_top_projection(env, start, 640, 480)):
+        assert _colour_near(img, col, row, np.array(UAV_COLOURS[k]) * 255) < 40
+
+
+def test_follow_camera_tracks_centroid_of_flying_uavs() -> None:
+    env = _env(k=4, seed=3)
+    env.reset()
+    physics = env.physics
+    physics.mark_finished(np.array([True, False, False, False]), np.zeros(4, bool))
+    with FlockRenderer(physics, camera="follow", width=W, height=H) as renderer:
+        img = renderer.frame()
+    m = physics.model.ptr
+    anchor = physics.data.ptr.mocap_pos[m.body_mocapid[m.body("flock_anchor").id]]
+    np.testing.assert_allclose(anchor[:2], physics.uav_positions()[1:].mean(axis=0))
+    assert img.std() > 10
+
+
+def test_rays_and_no_trail_still_render(tmp_path: Path) -> None:
+    path = tmp_path / "rays.mp4"
+    result, recording = render_episode(_env("navigate", k=2, seed=0), GreedyController(), path,
+                                       camera="top", width=W, height=H, max_steps=3,
+                                       show_rays=True, trail=False, progress=False)
+    assert result.steps == 3 and recording.positions.shape == (4, 2, 2)
+    assert len(_frames(path)) == 4
+
+
+@pytest.mark.parametrize("kwargs", [{"camera": "side"}, {"width": 161}, {"height": 0},
+                                    {"max_steps": 0}, {"fps": 0}, {"width": 4096}])
+def test_bad_arguments_raise(tmp_path: Path, kwargs: dict[str, Any]) -> None:
+    with pytest.raises(ConfigError):
+        render_episode(_env(), GreedyController(), tmp_path / "x.mp4",
+                       **{"width": W, "height": H, "max_steps": 2, "progress": False, **kwargs})
+
+
+_CHILD = """
+import json, sys
+import imageio.v2 as imageio, numpy as np
+import flock_mj
+from flock_mj.controllers import GreedyController
+from flock_mj.rendering import render_episode
+env = flock_mj.load("navigate_open", {"num_uavs": 2, "random": 0})
+render_episode(env, GreedyController(), sys.argv[1], camera="both", width=64, height=48,
+               max_steps=3, progress=False)
+with imageio.get_reader(sys.argv[1]) as r:
+    frames = [np.asarray(f) for f in r]
+from mujoco.rendering.classic import gl_context
+print(json.dumps({"n": len(frames), "shape": list(frames[0].shape),
+                  "std": float(np.std(frames[-1])), "context": gl_context.GLContext.__module__}))
+"""
+
+
+@pytest.mark.parametrize("backend", ["egl", "osmesa"])
+def test_backend_renders(backend: str, tmp_path: Path) -> None:
+    env = dict(os.environ, MUJOCO_GL=backend)
+    env.pop("PYOPENGL_PLATFORM", None)
+    proc = subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path / "v.mp4")], env=env,
+                          capture_output=True, text=True, timeout=180, check=False)
+    if proc.returncode != 0:
+        why = probe_backend(backend)  # only now: a second process costs seconds
+        if why is not None:
+            hint = "apt-get install libosmesa6" if backend == "osmesa" else "install libegl1"
+            pytest.skip(f"MUJOCO_GL={backend} is unavailable here ({why}); {hint}")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["n"] == 4 and out["shape"] == [48, 128, 3] and out["std"] > 10
+    assert out["context"] == f"mujoco.{backend}"  # it really ran on that backend

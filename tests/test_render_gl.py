@@ -1,0 +1,103 @@
+"""GL backend selection: probing, EGL-to-OSMesa fallback, the missing-backend message, re-exec."""
+
+from __future__ import annotations
+
+import ctypes.util
+import os
+import subprocess
+import sys
+
+import pytest
+
+from flock_mj import gl
+from flock_mj.gl import RenderBackendError
+
+
+def _fake_probe(monkeypatch: pytest.MonkeyPatch, works: set[str]) -> list[str]:
+    calls: list[str] = []
+
+    def probe(name: str, timeout: float = 60.0) -> str | None:
+        calls.append(name)
+        return None if name in works else f"libEGL.so.1: cannot open shared object ({name})"
+
+    monkeypatch.setattr(gl, "probe_backend", probe)
+    return calls
+
+
+def test_bogus_backend_fails_its_probe() -> None:
+    why = gl.probe_backend("bogus")
+    assert why is not None and "bogus" in why
+
+
+def test_missing_backends_give_the_documented_message(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = _fake_probe(monkeypatch, works=set())
+    with pytest.raises(RenderBackendError) as info:
+        gl.choose_backend(None)
+    message = str(info.value)
+    assert calls == ["egl", "osmesa"]
+    assert "MUJOCO_GL=egl failed" in message and "MUJOCO_GL=osmesa failed" in message
+    assert "libegl1" in message and "apt-get install libosmesa6" in message
+    assert isinstance(info.value, RuntimeError)
+
+
+def test_auto_selection_falls_back_to_osmesa(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = _fake_probe(monkeypatch, works={"osmesa"})
+    assert gl.choose_backend(None) == "osmesa"
+    assert calls == ["egl", "osmesa"]
+    _fake_probe(monkeypatch, works={"egl", "osmesa"})
+    assert gl.choose_backend(None) == "egl"
+
+
+def test_a_requested_backend_is_honoured_not_replaced(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = _fake_probe(monkeypatch, works={"egl"})
+    with pytest.raises(RenderBackendError, match="apt-get install libosmesa6") as info:
+        gl.choose_backend("osmesa")
+    assert calls == ["osmesa"] and "libegl1" not in str(info.value)
+    assert gl.choose_backend("EGL") == "egl"
+
+
+def test_select_refuses_a_switch_without_reexec(monkeypatch: pytest.MonkeyPatch) -> None:
+    import mujoco  # noqa: F401  (loaded: the backend of this process is fixed)
+
+    _fake_probe(monkeypatch, works={"osmesa"})
+    monkeypatch.setattr(gl, "requested_backend", lambda: None)
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    with pytest.raises(RenderBackendError, match="MUJOCO_GL=osmesa"):
+        gl.select_backend(reexec=False)
+
+
+def _child(code: str, **env_vars: str) -> str:
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    env.update(env_vars)
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=180, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout.strip().splitlines()[-1]
+
+
+def test_user_choice_is_told_apart_from_flock_mj_default() -> None:
+    # gl.py imports nothing from flock_mj, so a child can load it alone (no MuJoCo: fast) after
+    # doing what flock_mj/__init__.py does with MUJOCO_GL.
+    code = (
+        "import importlib.util, os\n"
+        f"spec = importlib.util.spec_from_file_location('g', {gl.__file__!r})\n"
+        "g = importlib.util.module_from_spec(spec); spec.loader.exec_module(g)\n"
+        "os.environ.setdefault('MUJOCO_GL', 'egl')\n"
+        "print(g.requested_backend())\n"
+    )
+    assert _child(code) == "None"  # flock_mj put "egl" there, the user did not
+    assert _child(code, MUJOCO_GL="egl") == "egl"
+    assert _child(code, MUJOCO_GL="osmesa") == "osmesa"
+
+
+def test_select_reexecs_with_the_backend_that_works() -> None:
+    if ctypes.util.find_library("OSMesa") is None:  # a probe would cost a process
+        pytest.skip("OSMesa is unavailable here (apt-get install libosmesa6)")
+    code = (
+        "import os, flock_mj.gl as g\n"
+        "g.probe_backend = lambda name, timeout=60.0: None if name == 'osmesa' else 'no EGL'\n"
+        "chosen = g.select_backend()\n"
+        "from mujoco.rendering.classic import gl_context\n"
+        "print(chosen, os.environ['MUJOCO_GL'], gl_context.GLContext.__module__)\n"
+    )
+    assert _child(code) == "osmesa osmesa mujoco.osmesa"
