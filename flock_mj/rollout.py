@@ -124,7 +124,7 @@ def run_episode(
     while not ts.last():
         ts = env.step(policy(ts.observation))
         total += ts.reward
-        terms += np.array([v.sum() for v in task.reward_terms().values()])
+        terms += task.reward_term_totals()
         if record:
             step_rewards.append(ts.reward)
         note(ts.observation)

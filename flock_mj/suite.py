@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -14,7 +13,7 @@ from flock_mj.config import check_range, field_names, from_mapping
 from flock_mj.errors import ConfigError
 from flock_mj.physics import FlockPhysics
 from flock_mj.task import Navigate, TaskConfig
-from flock_mj.world import WorldConfig, generate_city
+from flock_mj.world import generate_city
 
 TIME_LIMIT = 500
 """T = 500 steps of 1 s (§3.1)."""
@@ -95,9 +94,4 @@ def load(
     return _TASKS[task_name](task_kwargs, environment_kwargs)
 
 
-def task_config(task_name: str, task_kwargs: Mapping[str, Any] | None = None) -> TaskConfig:
-    """The TaskConfig that `load(task_name, task_kwargs)` would use."""
-    return load(task_name, task_kwargs).task.config
-
-
-__all__ = ["ALL_TASKS", "FlockEnvironment", "WorldConfig", "dataclasses", "load", "task_config"]
+__all__ = ["ALL_TASKS", "FlockEnvironment", "load"]

@@ -194,6 +194,10 @@ class Navigate(base.Task):
         the reward."""
         return {name: self._terms[t].copy() for t, name in enumerate(rewards.TERMS)}
 
+    def reward_term_totals(self) -> np.ndarray:
+        """(6,) each reward term of the last step summed over UAVs, in `rewards.TERMS` order."""
+        return self._terms.sum(axis=1)
+
     def outcome(self, physics: FlockPhysics | None = None) -> Outcome:
         """Arrivals, crashes and UAV-UAV collisions so far in this episode."""
         return Outcome(self._flight[:, 2] > 0.5, self._flight[:, 3] > 0.5,

@@ -121,7 +121,7 @@ class Trainer:
             replay.add(state[active], action[active], ts.reward[active], next_state[active],
                        ~next_active[active])
             total += ts.reward
-            terms += env.task._terms.sum(axis=1)
+            terms += env.task.reward_term_totals()
             state, active = next_state, next_active
             steps += 1
             if len(replay) > cfg.learning_starts:

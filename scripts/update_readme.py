@@ -26,8 +26,8 @@ def main() -> None:
             continue
         body = path.read_text().strip()
         body = re.sub(r"^## .*\n\n", "", body)
-        pattern = re.compile(rf"(<!-- {name}:start -->\n).*?(\n<!-- {name}:end -->)", re.S)
-        text, n = pattern.subn(lambda m, b=body: m.group(1) + b + m.group(2), text)
+        pattern = re.compile(rf"(<!-- {name}:start -->\n)(?:.*?\n)?(<!-- {name}:end -->)", re.S)
+        text, n = pattern.subn(lambda m, b=body: m.group(1) + b + "\n" + m.group(2), text)
         print(f"{name}: {'updated' if n else 'no markers in README'} from {source}")
     readme.write_text(text)
 
