@@ -355,9 +355,7 @@ def render_episode(
         raise ConfigError(f"camera = {camera!r}; allowed: {list(CAMERAS)}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # control.Environment has no public setter for its step limit; restored below.
-    saved_limit = env._step_limit
-    limit = saved_limit if max_steps is None else min(saved_limit, max_steps)
+    limit = env.step_limit if max_steps is None else min(env.step_limit, max_steps)
     frames = int(limit) + 1 if math.isfinite(limit) else 501
     renderer: FlockRenderer | None = None
     writer = imageio.get_writer(path, format="FFMPEG", mode="I", fps=fps, codec="libx264",
@@ -372,11 +370,11 @@ def render_episode(
         writer.append_data(renderer.frame())
         bar.update()
 
-    env._step_limit = limit
     try:
-        result, recording = run_episode(env, policy, seed=seed, record=True, on_step=on_step)
+        with env.limited_to(max_steps):
+            result, recording = run_episode(env, policy, seed=seed, record=True,
+                                            on_step=on_step)
     finally:
-        env._step_limit = saved_limit
         bar.close()
         writer.close()
         if renderer is not None:

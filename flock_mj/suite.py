@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import contextlib
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,7 @@ class FlockEnvironment(control.Environment):
     """control.Environment with the task's per-UAV (K,) reward spec."""
 
     _task: Navigate
+    _step_limit: float
 
     def reward_spec(self) -> specs.Array:
         return self._task.reward_spec()
@@ -30,6 +32,22 @@ class FlockEnvironment(control.Environment):
     @property
     def task(self) -> Navigate:
         return self._task
+
+    @property
+    def step_limit(self) -> float:
+        """Steps after which an episode is truncated (time_limit / control timestep)."""
+        return float(self._step_limit)
+
+    @contextlib.contextmanager
+    def limited_to(self, steps: int | None) -> Iterator[None]:
+        """Within the block, episodes are truncated after at most `steps` steps (None: as is)."""
+        saved = self._step_limit
+        if steps is not None:
+            self._step_limit = min(saved, steps)
+        try:
+            yield
+        finally:
+            self._step_limit = saved
 
 
 def _navigate(defaults: Mapping[str, Any]) -> Callable[..., FlockEnvironment]:
