@@ -24,9 +24,8 @@ class RewardConfig:
     mutual_shape: str = "peaked"
     """Eq. (3) middle branch: "printed" 3 e^{0.05 (d - 20)}, or "peaked" 3 e^{-0.05 |d - 20|},
     which peaks at the 20 m the text asks for (PAPER-NOTES 2; measured: README)."""
-    mutual_amplitude: float = 1.5
-    """Eq. (3): the 3 in 3 e^{...}. Default 1.5, half the paper's: at 3, a flock hovering in
-    formation earns as much per step as one flying to the target (README, Decisions)."""
+    mutual_amplitude: float = 3.0
+    """Eq. (3): the 3 in 3 e^{...}."""
     mutual_rate: float = 0.05
     """Eq. (3): the 0.05 in the exponent."""
     mutual_ideal: float = 20.0

@@ -6,11 +6,26 @@ import argparse
 import re
 from pathlib import Path
 
-SECTIONS = {
-    "table2": "docs/results/table2.md",
-    "table2-paper-faithful": "docs/results/table2_paper_faithful.md",
-    "study": "docs/results/study/study.md",
+SECTIONS: dict[str, tuple[str, ...]] = {
+    "table2": ("docs/results/table2.md",),
+    "reward-ablation": ("docs/results/table2.md", "docs/results/ablation_amp15.md",
+                        "docs/results/ablation_printed_amp3.md",
+                        "docs/results/table2_paper_faithful.md"),
+    "study": ("docs/results/study/study.md",),
 }
+"""README section -> the tables it shows; several tables are merged under the first header."""
+
+
+def table_lines(path: Path) -> list[str]:
+    return [line for line in path.read_text().splitlines() if line.startswith("|")]
+
+
+def merged(paths: tuple[str, ...]) -> str | None:
+    tables = [table_lines(Path(p)) for p in paths if Path(p).exists()]
+    if len(tables) < len(paths):
+        return None
+    rows = [line for table in tables for line in table[2:]]
+    return "\n".join(tables[0][:2] + rows)
 
 
 def main() -> None:
@@ -19,16 +34,14 @@ def main() -> None:
     args = parser.parse_args()
     readme = Path(args.readme)
     text = readme.read_text()
-    for name, source in SECTIONS.items():
-        path = Path(source)
-        if not path.exists():
-            print(f"skip {name}: {source} not found")
+    for name, sources in SECTIONS.items():
+        body = merged(sources)
+        if body is None:
+            print(f"skip {name}: missing one of {list(sources)}")
             continue
-        body = path.read_text().strip()
-        body = re.sub(r"^## .*\n\n", "", body)
         pattern = re.compile(rf"(<!-- {name}:start -->\n)(?:.*?\n)?(<!-- {name}:end -->)", re.S)
         text, n = pattern.subn(lambda m, b=body: m.group(1) + b + "\n" + m.group(2), text)
-        print(f"{name}: {'updated' if n else 'no markers in README'} from {source}")
+        print(f"{name}: {'updated' if n else 'no markers in README'} from {list(sources)}")
     readme.write_text(text)
 
 
