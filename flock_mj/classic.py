@@ -67,6 +67,7 @@ import numpy as np
 
 from flock_mj.config import check_range, field_names
 from flock_mj.errors import ConfigError
+from flock_mj.uav import wrap_angles
 
 
 @dataclasses.dataclass(frozen=True)
@@ -259,8 +260,7 @@ class ClassicFlocking:
         sees more free space: otherwise its bearing, near +-pi, flips side from step to step.
         """
         c = self.config
-        bearing = np.arctan2(wanted[:, 1], wanted[:, 0]) - heading
-        bearing = np.pi - np.mod(np.pi - bearing, 2 * np.pi)
+        bearing = wrap_angles(np.arctan2(wanted[:, 1], wanted[:, 0]) - heading)
         r = np.asarray(ranges, dtype=np.float64)
         behind = (np.abs(bearing) > np.pi / 2) & (r.min(axis=1) < c.obstacle_distance)
         if behind.any():

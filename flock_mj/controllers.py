@@ -9,6 +9,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from flock_mj.uav import wrap_angles
+
 
 class GreedyController:
     """Turns toward the target as fast as allowed and holds a cruise speed; ignores everything else.
@@ -24,8 +26,7 @@ class GreedyController:
 
     def __call__(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         to_target = obs["target"] - obs["position"]
-        bearing = np.arctan2(to_target[:, 1], to_target[:, 0]) - obs["heading"]
-        bearing = np.pi - np.mod(np.pi - bearing, 2 * np.pi)
+        bearing = wrap_angles(np.arctan2(to_target[:, 1], to_target[:, 0]) - obs["heading"])
         action = np.empty((len(bearing), 2))
         action[:, 0] = np.clip(bearing, -self.max_steer, self.max_steer)
         action[:, 1] = np.clip(self.cruise_speed - obs["speed"], -self.max_throttle,

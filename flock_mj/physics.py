@@ -44,9 +44,8 @@ class FlockPhysics(engine.Physics):
         self._uav_config = uav
         k = len(city.start_positions)
         self._k = k
-        self._mocap = np.array([m.body(f"uav_{i}").id for i in range(k)])
-        self._mocap_ids = m.body_mocapid[self._mocap]
-        if not np.array_equal(self._mocap_ids, np.arange(k)):
+        mocap_ids = m.body_mocapid[[m.body(f"uav_{i}").id for i in range(k)]]
+        if not np.array_equal(mocap_ids, np.arange(k)):
             raise RuntimeError("UAV mocap ids must be 0..K-1 in order")
         self._anchor = int(m.body_mocapid[m.body("flock_anchor").id])
         self._pos = d.mocap_pos[:k]

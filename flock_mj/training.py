@@ -153,7 +153,7 @@ class Trainer:
     def state_dict(self) -> dict[str, Any]:
         return {
             "format": checkpoint.TRAIN_FORMAT,
-            "config": json.dumps({**config_dict(self.config),
+            "config": json.dumps({**to_dict(self.config),
                                   "resolved_task": to_dict(self.task_config)}),
             "agent": self.agent.state_dict(),
             "replay": self.replay.state_dict(),
@@ -170,7 +170,7 @@ class Trainer:
         """Loads the run's checkpoint; its config must match this run's (episodes may grow)."""
         obj = checkpoint.load(self.ckpt_path, (checkpoint.TRAIN_FORMAT,))
         saved = checkpoint.config_of(obj, self.ckpt_path)
-        mine = config_dict(self.config)
+        mine = to_dict(self.config)
         ignore = {"episodes", "progress", "tensorboard", "checkpoint_every", "run_dir",
                   "resolved_task"}
         diff = sorted(k for k in set(saved) | set(mine)
@@ -191,17 +191,13 @@ class Trainer:
 
     def export_policy(self, path: str | Path, meta: dict[str, Any] | None = None) -> None:
         """Writes the actor alone (a few hundred kB) with the config to rebuild it."""
-        config = {**config_dict(self.config), "resolved_task": to_dict(self.task_config),
+        config = {**to_dict(self.config), "resolved_task": to_dict(self.task_config),
                   "meta": {"episodes": self.episode,
                                                       "updates": self.updates,
                                                       "train_wall_s": round(self.wall_s, 1),
                                                       **(meta or {})}}
         checkpoint.save_atomic({"format": checkpoint.POLICY_FORMAT, "config": json.dumps(config),
                                 "actor": self.agent.actor.clone()}, path)
-
-
-def config_dict(config: TrainConfig) -> dict[str, Any]:
-    return to_dict(config)
 
 
 def train_config(values: dict[str, Any] | None = None) -> TrainConfig:

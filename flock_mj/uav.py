@@ -45,3 +45,8 @@ class UavConfig:
             return np.zeros(1)
         half = self.rangefinder_fov / 2
         return np.linspace(-half, half, self.num_rangefinders)
+
+
+def wrap_angles(angles: np.ndarray) -> np.ndarray:
+    """Wraps radians to (-pi, pi] (the numpy twin of `kernels.wrap_angle`)."""
+    return np.pi - np.mod(np.pi - angles, 2 * np.pi)
