@@ -1,13 +1,9 @@
 """flock_mj: flocking and navigation of UAVs in procedurally generated MuJoCo cities."""
 
-import os
 from collections.abc import Callable, Mapping
 from typing import Any
 
-# dm_control picks its GL backend when first imported; with no display, its default (GLFW) only
-# warns. Offscreen EGL is the right default for a headless simulator; MUJOCO_GL, when set, wins.
-os.environ.setdefault("MUJOCO_GL", "egl")
-
+from flock_mj.env.suite import ALL_TASKS, FlockEnvironment, load
 from flock_mj.errors import (
     ActionError,
     CheckpointError,
@@ -15,7 +11,6 @@ from flock_mj.errors import (
     FlockError,
     WorldError,
 )
-from flock_mj.suite import ALL_TASKS, FlockEnvironment, load
 
 __all__ = [
     "ALL_TASKS",

@@ -7,14 +7,14 @@ import dataclasses
 import typing
 from typing import Any
 
-from flock_mj.config import _dataclass_in
+from flock_mj.config import dataclass_in
 
 
 def _flags(cls: type, prefix: str = "") -> list[tuple[str, Any, Any]]:
     hints = typing.get_type_hints(cls)
     out: list[tuple[str, Any, Any]] = []
     for f in dataclasses.fields(cls):
-        nested = _dataclass_in(hints[f.name])
+        nested = dataclass_in(hints[f.name])
         if nested is not None:
             out += _flags(nested, f"{prefix}{f.name}.")
         else:

@@ -40,7 +40,7 @@ def from_mapping(cls: type[T], values: Mapping[str, Any] | T | None) -> T:
     hints = typing.get_type_hints(cls)
     kwargs: dict[str, Any] = {}
     for name, value in values.items():
-        nested = _dataclass_in(hints[name])
+        nested = dataclass_in(hints[name])
         if nested is not None and value is not None:
             value = from_mapping(nested, value)  # a mapping, an instance, or a ConfigError
         elif isinstance(value, list):
@@ -49,7 +49,7 @@ def from_mapping(cls: type[T], values: Mapping[str, Any] | T | None) -> T:
     return cls(**kwargs)
 
 
-def _dataclass_in(hint: Any) -> type | None:
+def dataclass_in(hint: Any) -> type | None:
     if dataclasses.is_dataclass(hint) and isinstance(hint, type):
         return hint
     if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from flock_mj.errors import CheckpointError, ConfigError
-from flock_mj.rollout import Policy
+from flock_mj.evaluation.rollout import Policy
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
 SHIPPED = {"protocol1": ASSETS / "policies" / "protocol1.pt",
@@ -18,19 +18,19 @@ SHIPPED = {"protocol1": ASSETS / "policies" / "protocol1.pt",
 
 
 def _greedy(**kwargs: Any) -> Policy:
-    from flock_mj.controllers import GreedyController
+    from flock_mj.baselines.controllers import GreedyController
 
     return GreedyController(**kwargs)
 
 
 def _random(**kwargs: Any) -> Policy:
-    from flock_mj.controllers import RandomController
+    from flock_mj.baselines.controllers import RandomController
 
     return RandomController(**kwargs)
 
 
 def _classic(**kwargs: Any) -> Policy:
-    from flock_mj.classic import ClassicFlocking
+    from flock_mj.baselines.classic import ClassicFlocking
 
     return ClassicFlocking(**kwargs)
 
@@ -64,6 +64,6 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
     path = SHIPPED.get(name, Path(name))
     if not path.exists():
         raise CheckpointError(f"no policy {name!r}: not one of {list(NAMES)} and no file {path}")
-    from flock_mj.agent.checkpoint import load_actor_policy
+    from flock_mj.agent.policy import ActorPolicy
 
-    return load_actor_policy(path)
+    return ActorPolicy.from_checkpoint(path)

@@ -18,8 +18,8 @@ import mujoco
 import numpy as np
 
 import flock_mj
-from flock_mj.controllers import GreedyController, RandomController
-from flock_mj.suite import FlockEnvironment
+from flock_mj.baselines.controllers import GreedyController, RandomController
+from flock_mj.env.suite import FlockEnvironment
 
 Policy = Callable[[Mapping[str, np.ndarray]], np.ndarray]
 

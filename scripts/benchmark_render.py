@@ -25,8 +25,8 @@ def measure(args: argparse.Namespace) -> dict[str, float]:
     import numpy as np
 
     import flock_mj
-    from flock_mj.controllers import GreedyController
-    from flock_mj.rendering import FlockRenderer, render_episode
+    from flock_mj.baselines.controllers import GreedyController
+    from flock_mj.viz.rendering import FlockRenderer, render_episode
 
     env = flock_mj.load(args.task, {"num_uavs": args.num_uavs, "random": args.seed})
     policy = GreedyController()
@@ -76,7 +76,7 @@ def main() -> None:
         print(json.dumps(measure(args)))
         return
 
-    from flock_mj.gl import probe_backend
+    from flock_mj.viz.gl import probe_backend
 
     passthrough = [a for a in sys.argv[1:] if a != "--child"]
     print(f"{args.width}x{args.height}, task {args.task}, {args.num_uavs} UAVs, "

@@ -9,13 +9,13 @@ import tempfile
 
 import numpy as np
 import torch
+from benchmarks import interleaved
 
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG
 from flock_mj.agent.reference import PlainDDPG
 from flock_mj.agent.replay import ReplayBuffer
-from flock_mj.benchmarks import interleaved
-from flock_mj.training import Trainer, train_config
+from flock_mj.agent.training import Trainer, train_config
 
 
 def main() -> None:

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import argparse
 
-from flock_mj.gl import select_backend
+from flock_mj.viz.gl import select_backend
 
 
 def main() -> None:
-    from flock_mj.demo import DEMO_SEED
+    from flock_mj.viz.demo import DEMO_SEED
 
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--policy", default="protocol1")
@@ -19,7 +19,7 @@ def main() -> None:
     args = parser.parse_args()
     backend = select_backend()  # may re-execute this script with another MUJOCO_GL
     print(f"rendering with MUJOCO_GL={backend}")
-    from flock_mj.demo import run_demo
+    from flock_mj.viz.demo import run_demo
 
     run_demo(args.out, args.policy, args.num_uavs, args.seed, rays=args.rays)
 

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import argparse
 
-from flock_mj.evaluation import EVAL_SEED_START, PAPER_TABLE2, evaluate, write_report
+from flock_mj.evaluation.report import PAPER_TABLE2, write_report
+from flock_mj.evaluation.runner import EVAL_SEED_START, evaluate
 
 
 def main() -> None:

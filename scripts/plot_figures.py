@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import argparse
 
-from flock_mj import figures
-from flock_mj.rollout import Recording
+from flock_mj.evaluation.rollout import Recording
+from flock_mj.viz import figures
 
 
 def _recordings(args: argparse.Namespace) -> list[Recording]:
@@ -19,16 +19,15 @@ def _recordings(args: argparse.Namespace) -> list[Recording]:
         return [Recording.load(p) for p in args.recordings]
     if not args.policies:
         raise SystemExit("give .npz recordings or --policies")
-    from flock_mj.evaluation import policy_task
+    from flock_mj.evaluation.rollout import run_episode
+    from flock_mj.evaluation.runner import policy_env, policy_task
     from flock_mj.policies import load_policy
-    from flock_mj.rendering import episode_env
-    from flock_mj.rollout import run_episode
 
     base = policy_task(args.policies[0])  # one world for all: the same city for every policy
     recordings = []
     for policy in args.policies:
         protocol = args.protocol or policy_task(policy).get("protocol", "I")
-        env = episode_env(policy, args.task, args.num_uavs, protocol, args.seed, base=base)
+        env = policy_env(policy, args.task, args.num_uavs, protocol, args.seed, base=base)
         _, rec = run_episode(env, load_policy(policy), seed=args.seed, record=True)
         assert rec is not None
         recordings.append(rec)

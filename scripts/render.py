@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from flock_mj.gl import select_backend
+from flock_mj.viz.gl import select_backend
 
 
 def main() -> None:
@@ -33,10 +33,11 @@ def main() -> None:
     args = parser.parse_args()
     backend = select_backend()  # may re-execute this script with another MUJOCO_GL
 
+    from flock_mj.evaluation.runner import policy_env
     from flock_mj.policies import load_policy
-    from flock_mj.rendering import episode_env, render_episode
+    from flock_mj.viz.rendering import render_episode
 
-    env = episode_env(args.policy, args.task, args.num_uavs, args.protocol, args.seed)
+    env = policy_env(args.policy, args.task, args.num_uavs, args.protocol, args.seed)
     result, recording = render_episode(
         env, load_policy(args.policy), args.out, camera=args.camera, width=args.width,
         height=args.height, fps=args.fps, max_steps=args.max_steps, show_rays=args.rays,

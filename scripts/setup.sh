@@ -5,6 +5,11 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${FLOCK_VENV:-$ROOT/.venv}"
 PYTHON_BIN="${PYTHON:-python3}"
+# Headless by default: dm_control picks its GL backend at import (scripts may choose another).
+export MUJOCO_GL="${MUJOCO_GL:-egl}"
+# Extras to install: the demo needs none; scripts/test.sh asks for all, so adapter tests run.
+EXTRAS="${FLOCK_EXTRAS:-dev}"
+MARKER="$VENV/.flock_mj_installed_${EXTRAS//,/_}"
 
 if [ ! -x "$VENV/bin/python" ]; then
   echo "[setup] creating $VENV"
@@ -20,10 +25,10 @@ if ! "$PY" -c "import torch" 2>/dev/null; then
   pip_quiet "torch==2.13.0" || pip_quiet torch --index-url https://download.pytorch.org/whl/cpu
 fi
 if ! "$PY" -c "import flock_mj, pytest, ruff" 2>/dev/null \
-    || [ "$ROOT/pyproject.toml" -nt "$VENV/.flock_mj_installed" ]; then
-  echo "[setup] installing flock_mj and its dependencies"
-  pip_quiet -e "$ROOT[dev]"
-  touch "$VENV/.flock_mj_installed"
+    || [ ! -e "$MARKER" ] || [ "$ROOT/pyproject.toml" -nt "$MARKER" ]; then
+  echo "[setup] installing flock_mj[$EXTRAS] and its dependencies"
+  pip_quiet -e "$ROOT[$EXTRAS]"
+  touch "$MARKER"
 fi
 "$PY" -c "import flock_mj, torch" || { echo "[setup] flock_mj failed to install" >&2; exit 1; }
 

@@ -7,8 +7,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from flock_mj.evaluation import EVAL_SEED_START
-from flock_mj.study import CONTROLLERS, SIZES, run_study
+from flock_mj.evaluation.runner import EVAL_SEED_START
+from flock_mj.evaluation.study import CONTROLLERS, SIZES, run_study
+from flock_mj.viz.figures import plot_success
 
 
 def main() -> None:
@@ -21,8 +22,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default="out/study")
     args = parser.parse_args()
-    run_study(args.out, args.controllers, args.sizes, args.episodes, args.task,
+    cells = run_study(args.out, args.controllers, args.sizes, args.episodes, args.task,
               args.seed_start, args.workers)
+    plot_success(cells, Path(args.out) / "success_vs_size.png")
     print((Path(args.out) / "study.md").read_text())
     print(f"written: {args.out}/study.md, study.json, success_vs_size.png")
 

@@ -2,6 +2,7 @@
 # The test command: set up the virtual environment, then lint, type-check and run the test suite.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+export FLOCK_EXTRAS="${FLOCK_EXTRAS:-dev,all}"
 source "$ROOT/scripts/setup.sh"
 cd "$ROOT"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import argparse
 
+from flock_mj.agent.training import TrainConfig, train, train_config
 from flock_mj.cli import add_config_flags, config_values
-from flock_mj.training import TrainConfig, train, train_config
 
 
 def main() -> None:

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 import flock_mj
-from flock_mj.rollout import run_episode
+from flock_mj.evaluation.rollout import run_episode
 
 
 def parse_grid(items: list[str]) -> dict[str, list[float]]:

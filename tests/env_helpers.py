@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 import flock_mj
-from flock_mj.suite import FlockEnvironment
+from flock_mj.env.suite import FlockEnvironment
 
 
 def make(task: str = "navigate_open", seed: int = 0, **task_kwargs: Any) -> FlockEnvironment:
@@ -35,7 +35,7 @@ def teleport(
         np.asarray(positions, float).reshape(k, 2), np.asarray(headings, float).reshape(k),
         np.zeros(k) if speeds is None else np.asarray(speeds, float).reshape(k))
     env.physics.sense()
-    env.task._observe()
+    env.task.refresh()
     return env.task.get_observation(env.physics)
 
 

@@ -136,7 +136,7 @@ def test_invalid_agent_config_is_refused(bad):
 
 def test_act_matches_numpy_policy_forward():
     from flock_mj.agent.policy import ActorPolicy
-    from flock_mj.task import TaskConfig
+    from flock_mj.env.task import TaskConfig
 
     agent = FlockingDDPG(DDPGConfig(final_init=0.5), seed=2)
     policy = ActorPolicy(agent.actor.numpy(), agent.config, TaskConfig())

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 import flock_mj
-from flock_mj import task as task_module
-from flock_mj.classic import ClassicConfig, ClassicFlocking, bump, phi, sigma_norm
-from flock_mj.controllers import GreedyController
-from flock_mj.metrics import pairwise_distances
-from flock_mj.rollout import run_episode
-from flock_mj.world import City
+from flock_mj.baselines.classic import ClassicConfig, ClassicFlocking, bump, phi, sigma_norm
+from flock_mj.baselines.controllers import GreedyController
+from flock_mj.env import task as task_module
+from flock_mj.env.world import City
+from flock_mj.evaluation.metrics import pairwise_distances
+from flock_mj.evaluation.rollout import run_episode
 
 
 def _obs(position, heading, speed, active=None, ranges=None, target=(1000.0, 0.0)):

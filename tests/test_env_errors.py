@@ -11,7 +11,7 @@ import pytest
 from env_helpers import make
 
 import flock_mj
-from flock_mj.world import WorldConfig
+from flock_mj.env.world import WorldConfig
 
 RANGES = ("[-0.7854, 0.7854]", "[-1.0, 1.0]")
 """How every ActionError message states the allowed steering and throttle ranges."""

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from env_helpers import expected_ranges, make, teleport, zero_action
 
-from flock_mj.suite import FlockEnvironment
+from flock_mj.env.suite import FlockEnvironment
 
 TOL = 1e-3
 """Metres. The MJCF holds 9-decimal geometry; the measured error is below 1e-6 m."""

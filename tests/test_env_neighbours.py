@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from env_helpers import make, reference_neighbours, teleport, wrap, zero_action
 
-from flock_mj.suite import FlockEnvironment
+from flock_mj.env.suite import FlockEnvironment
 
 
 def _random_layout(env: FlockEnvironment, rng: np.random.Generator

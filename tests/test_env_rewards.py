@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from env_helpers import clear_approach, make, teleport, zero_action
 
-from flock_mj import rewards
-from flock_mj.controllers import GreedyController
-from flock_mj.suite import FlockEnvironment
+from flock_mj.baselines.controllers import GreedyController
+from flock_mj.env import rewards
+from flock_mj.env.suite import FlockEnvironment
 
 SHAPES = {
     "printed": lambda d, a=3.0: a * math.exp(0.05 * (d - 20.0)),

@@ -8,9 +8,9 @@ import pytest
 from env_helpers import make
 
 import flock_mj
-from flock_mj.controllers import GreedyController
-from flock_mj.suite import FlockEnvironment
-from flock_mj.world import generate_city
+from flock_mj.baselines.controllers import GreedyController
+from flock_mj.env.suite import FlockEnvironment
+from flock_mj.env.world import generate_city
 
 
 def _trajectory(env: FlockEnvironment, steps: int = 40) -> list[dict[str, np.ndarray]]:

@@ -12,10 +12,10 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
 import flock_mj
-from flock_mj import figures
-from flock_mj.controllers import GreedyController
-from flock_mj.mjcf import SHORT_RGBA, TALL_RGBA
-from flock_mj.rollout import Recording, run_episode
+from flock_mj.baselines.controllers import GreedyController
+from flock_mj.env.mjcf import SHORT_RGBA, TALL_RGBA
+from flock_mj.evaluation.rollout import Recording, run_episode
+from flock_mj.viz import figures
 
 
 @pytest.fixture(scope="module")

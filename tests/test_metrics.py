@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flock_mj import metrics
+from flock_mj.evaluation import metrics
 
 
 def test_cohesion_graph_connected_and_split():

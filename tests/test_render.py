@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 
 import flock_mj
-from flock_mj.controllers import GreedyController
+from flock_mj.baselines.controllers import GreedyController
+from flock_mj.env.mjcf import UAV_COLOURS
+from flock_mj.env.suite import FlockEnvironment
 from flock_mj.errors import ConfigError
-from flock_mj.gl import probe_backend
-from flock_mj.mjcf import UAV_COLOURS
-from flock_mj.rendering import FlockRenderer, render_episode
-from flock_mj.rollout import Recording
-from flock_mj.suite import FlockEnvironment
+from flock_mj.evaluation.rollout import Recording
+from flock_mj.viz.gl import probe_backend
+from flock_mj.viz.rendering import FlockRenderer, render_episode
 
 FRAMES = 12
 W, H = 160, 120
@@ -156,8 +156,8 @@ _CHILD = """
 import json, sys
 import imageio.v2 as imageio, numpy as np
 import flock_mj
-from flock_mj.controllers import GreedyController
-from flock_mj.rendering import render_episode
+from flock_mj.baselines.controllers import GreedyController
+from flock_mj.viz.rendering import render_episode
 env = flock_mj.load("navigate_open", {"num_uavs": 2, "random": 0})
 render_episode(env, GreedyController(), sys.argv[1], camera="both", width=64, height=48,
                max_steps=3, progress=False)

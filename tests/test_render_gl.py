@@ -9,8 +9,8 @@ import sys
 
 import pytest
 
-from flock_mj import gl
-from flock_mj.gl import RenderBackendError
+from flock_mj.viz import gl
+from flock_mj.viz.gl import RenderBackendError
 
 
 def _fake_probe(monkeypatch: pytest.MonkeyPatch, works: set[str]) -> list[str]:
@@ -94,7 +94,7 @@ def test_select_reexecs_with_the_backend_that_works() -> None:
     if ctypes.util.find_library("OSMesa") is None:  # a probe would cost a process
         pytest.skip("OSMesa is unavailable here (apt-get install libosmesa6)")
     code = (
-        "import os, flock_mj.gl as g\n"
+        "import os, flock_mj.viz.gl as g\n"
         "g.probe_backend = lambda name, timeout=60.0: None if name == 'osmesa' else 'no EGL'\n"
         "chosen = g.select_backend()\n"
         "from mujoco.rendering.classic import gl_context\n"

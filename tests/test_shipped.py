@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 import flock_mj
-from flock_mj.evaluation import EVAL_SEED_START
-from flock_mj.rollout import run_episode
+from flock_mj.evaluation.rollout import run_episode
+from flock_mj.evaluation.runner import EVAL_SEED_START
 
 SEEDS = range(EVAL_SEED_START, EVAL_SEED_START + 8)
 

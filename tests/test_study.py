@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from flock_mj.study import cell_path, run_study
+from flock_mj.evaluation.study import cell_path, run_study
 
 
 def test_tiny_study_table_matches_json_and_resumes(tmp_path):

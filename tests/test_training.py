@@ -15,9 +15,9 @@ import flock_mj
 from flock_mj.agent import checkpoint
 from flock_mj.agent.ddpg import FlockingDDPG
 from flock_mj.agent.policy import ActorPolicy
+from flock_mj.agent.training import Trainer, TrainingDivergedError, train, train_config
 from flock_mj.errors import CheckpointError, ConfigError
-from flock_mj.rollout import run_episode
-from flock_mj.training import Trainer, TrainingDivergedError, train, train_config
+from flock_mj.evaluation.rollout import run_episode
 
 OPEN = {"side": 400.0, "edge_margin": 50.0, "min_start_target_distance": 250.0,
         "heading_noise": 0.0, "initial_speed": 0.0}

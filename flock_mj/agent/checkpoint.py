@@ -6,15 +6,12 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
 
 from flock_mj.errors import CheckpointError
-
-if TYPE_CHECKING:
-    from flock_mj.agent.policy import ActorPolicy
 
 TRAIN_FORMAT = "flock_mj.train/1"
 POLICY_FORMAT = "flock_mj.policy/1"
@@ -95,10 +92,3 @@ def rng_from_json(rng: np.random.Generator | np.random.RandomState, text: str) -
     else:
         state["state"]["key"] = np.asarray(state["state"]["key"], dtype=np.uint32)
         rng.set_state(state)
-
-
-def load_actor_policy(path: str | Path) -> ActorPolicy:
-    """A policy from a policy or training checkpoint (see `flock_mj.agent.policy`)."""
-    from flock_mj.agent.policy import ActorPolicy
-
-    return ActorPolicy.from_checkpoint(path)

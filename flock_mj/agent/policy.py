@@ -12,8 +12,8 @@ import torch
 from flock_mj.agent import checkpoint, networks
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.config import from_mapping
+from flock_mj.env.task import STATE_SIZE, TaskConfig
 from flock_mj.errors import CheckpointError, ConfigError
-from flock_mj.task import STATE_SIZE, TaskConfig
 
 
 class ActorPolicy:

@@ -8,7 +8,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from flock_mj.evaluation import EVAL_SEED_START, Cell, evaluate, markdown_table
+from flock_mj.evaluation.report import markdown_table
+from flock_mj.evaluation.runner import EVAL_SEED_START, Cell, evaluate
 
 CONTROLLERS = ("protocol1", "protocol2", "classic", "greedy", "random")
 SIZES = (3, 5, 7, 10, 20, 50)
@@ -66,35 +67,6 @@ def _cell(saved: dict) -> Cell:
 
 
 def write_outputs(cells: Sequence[Cell], out: Path) -> None:
-    """study.md (table), study.json and success_vs_size.png."""
+    """study.md (table) and study.json; `flock_mj.viz.figures.plot_success` draws the plot."""
     (out / "study.md").write_text(markdown_table(cells))
     (out / "study.json").write_text(json.dumps([dataclasses.asdict(c) for c in cells], indent=1))
-    plot_success(cells, out / "success_vs_size.png")
-
-
-def plot_success(cells: Sequence[Cell], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
-    for policy in dict.fromkeys(c.policy for c in cells):
-        mine = sorted((c for c in cells if c.policy == policy), key=lambda c: c.num_uavs)
-        ks = [c.num_uavs for c in mine]
-        rate = [100 * c.success_rate for c in mine]
-        # max(0, .): at 0% or 100% the interval's end equals the rate up to rounding.
-        lo = [max(0.0, 100 * (c.success_rate - c.success_ci[0])) for c in mine]
-        hi = [max(0.0, 100 * (c.success_ci[1] - c.success_rate)) for c in mine]
-        ax.errorbar(ks, rate, yerr=[lo, hi], marker="o", capsize=3, label=policy)
-    ax.set_xscale("log")
-    ax.set_xticks(sorted({c.num_uavs for c in cells}))
-    ax.get_xaxis().set_major_formatter(matplotlib.ticker.ScalarFormatter())
-    ax.set_xlabel("flock size K (trained on K = 3)")
-    ax.set_ylabel("mission success, % (95% Wilson CI)")
-    ax.set_ylim(-3, 103)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)

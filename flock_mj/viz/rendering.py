@@ -1,8 +1,8 @@
 """Episode videos: top-down and follow views with UAV markers, trails and rangefinder rays, as MP4.
 
-The GL backend is fixed when MuJoCo is first imported; scripts call `flock_mj.gl.select_backend()`
-first (see that module). Overlays are extra geoms written into `mujoco.Renderer.scene` after
-`update_scene`. Each view has its own Renderer; trail segments never change once drawn, and
+The GL backend is fixed when MuJoCo is first imported; scripts call
+`flock_mj.viz.gl.select_backend()` first (see that module). Overlays are extra geoms written
+into `mujoco.Renderer.scene` after `update_scene`. Each view has its own Renderer; trail segments never change once drawn, and
 `update_scene` leaves the scene beyond its own geoms alone, so each frame writes only the new and
 the moving geoms (Python's per-geom cost, ~5 µs, would otherwise dominate long episodes).
 """
@@ -19,12 +19,12 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
+from flock_mj.env.mjcf import UAV_COLOURS
+from flock_mj.env.physics import FlockPhysics
+from flock_mj.env.suite import FlockEnvironment
 from flock_mj.errors import ConfigError
-from flock_mj.gl import INSTALL_HINTS, RenderBackendError
-from flock_mj.mjcf import UAV_COLOURS
-from flock_mj.physics import FlockPhysics
-from flock_mj.rollout import EpisodeResult, Policy, Recording, run_episode
-from flock_mj.suite import FlockEnvironment
+from flock_mj.evaluation.rollout import EpisodeResult, Policy, Recording, run_episode
+from flock_mj.viz.gl import INSTALL_HINTS, RenderBackendError
 
 CAMERAS = ("both", "top", "follow")
 """`camera` choices: "both" puts top (left) and follow (right) side by side."""
@@ -85,7 +85,7 @@ class _View:
             raise RenderBackendError(
                 f"cannot create an OpenGL context (MUJOCO_GL="
                 f"{os.environ.get('MUJOCO_GL', '<unset>')}): {e}. "
-                f"{'; '.join(INSTALL_HINTS.values())}; see flock_mj.gl.select_backend") from e
+                f"{'; '.join(INSTALL_HINTS.values())}; see flock_mj.viz.gl.select_backend") from e
         self.geoms = self.renderer.scene.geoms  # a tuple of maxgeom wrappers: build it once
         self.buffer = np.empty((height, width, 3), np.uint8)
         self.base = -1  # scene.ngeom after update_scene when the trail was last written
@@ -297,27 +297,6 @@ class FlockRenderer:
                 colours.reshape(-1, 4).astype(np.float32))
 
 
-def episode_env(policy: str, task: str = "navigate", num_uavs: int = 7,
-                protocol: str | None = None, seed: int = 0,
-                base: dict[str, Any] | None = None) -> FlockEnvironment:
-    """The environment in which to show `policy`: the task it was trained on (a checkpoint's
-    world, reward and protocol; the registered task's defaults for a scripted controller), with
-    `num_uavs`, `protocol` (None: the policy's own, else "I") and the city of `seed`.
-
-    Args:
-        base: task kwargs to start from instead of the policy's own (to put two policies in
-            exactly the same city).
-    """
-    from flock_mj import suite
-    from flock_mj.evaluation import policy_task
-
-    kwargs = dict(policy_task(policy) if base is None else base)
-    kwargs.update(num_uavs=num_uavs, random=seed)
-    if protocol is not None:
-        kwargs["protocol"] = protocol
-    return suite.load(task, kwargs)
-
-
 def render_episode(
     env: FlockEnvironment, policy: Policy, path: str | Path, *, camera: str = "both",
     width: int = 640, height: int = 480, fps: float = 10.0, max_steps: int | None = None,
@@ -344,7 +323,7 @@ def render_episode(
 
     Raises:
         ConfigError: a bad camera, size, fps or max_steps.
-        RenderBackendError: no OpenGL context (see `flock_mj.gl`).
+        RenderBackendError: no OpenGL context (see `flock_mj.viz.gl`).
     """
     if width % 2 or height % 2 or width <= 0 or height <= 0:
         raise ConfigError(f"width, height = {width}, {height} must be positive and even "

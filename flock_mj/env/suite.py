@@ -11,10 +11,10 @@ from dm_control.rl import control
 from dm_env import specs
 
 from flock_mj.config import check_range, field_names, from_mapping
+from flock_mj.env.physics import FlockPhysics
+from flock_mj.env.task import Navigate, TaskConfig
+from flock_mj.env.world import generate_city
 from flock_mj.errors import ConfigError
-from flock_mj.physics import FlockPhysics
-from flock_mj.task import Navigate, TaskConfig
-from flock_mj.world import generate_city
 
 TIME_LIMIT = 500
 """T = 500 steps of 1 s (§3.1)."""

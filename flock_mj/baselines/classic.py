@@ -66,8 +66,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from flock_mj.config import check_range, field_names
+from flock_mj.env.uav import wrap_angles
 from flock_mj.errors import ConfigError
-from flock_mj.uav import wrap_angles
 
 
 @dataclasses.dataclass(frozen=True)

@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 
-from flock_mj.uav import UavConfig
-from flock_mj.world import City
+from flock_mj.env.uav import UavConfig
+from flock_mj.env.world import City
 
 TALL_RGBA = "0.80 0.42 0.30 1"
 """Buildings taller than the flight altitude: geoms the rays can hit."""

@@ -6,7 +6,7 @@ import dataclasses
 import time
 from pathlib import Path
 
-from flock_mj.evaluation import EVAL_SEED_START
+from flock_mj.evaluation.runner import EVAL_SEED_START
 
 DEMO_SEED = EVAL_SEED_START + 200
 """A held-out city: past the 200 cities of the README's tables, never seen in training."""
@@ -23,14 +23,15 @@ def run_demo(out_dir: str | Path = "out/demo", policy: str = "protocol1", num_ua
              seed: int = DEMO_SEED, width: int = 640, height: int = 480,
              rays: bool = False) -> DemoFiles:
     """Renders one episode of `policy`, saves it, plots Fig. 2, and prints what happened."""
-    from flock_mj.figures import plot_fig2
+    from flock_mj.evaluation.runner import policy_env
     from flock_mj.policies import load_policy
-    from flock_mj.rendering import episode_env, render_episode
+    from flock_mj.viz.figures import plot_fig2
+    from flock_mj.viz.rendering import render_episode
 
     out = Path(out_dir)
     files = DemoFiles(out / "demo.mp4", out / "episode.npz", out / "fig2.png")
     start = time.perf_counter()
-    env = episode_env(policy, num_uavs=num_uavs, seed=seed)
+    env = policy_env(policy, num_uavs=num_uavs, seed=seed)
     result, recording = render_episode(env, load_policy(policy), files.video, camera="both",
                                        width=width, height=height, show_rays=rays, seed=seed)
     recording.save(files.recording)

@@ -12,14 +12,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from flock_mj import rewards, suite
 from flock_mj.agent import checkpoint
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG
 from flock_mj.agent.replay import ReplayBuffer
 from flock_mj.config import changed_fields, check_choice, check_int, from_mapping, to_dict
+from flock_mj.env import rewards, suite
+from flock_mj.env.task import STATE_SIZE, TaskConfig
 from flock_mj.errors import CheckpointError, FlockError
-from flock_mj.task import STATE_SIZE, TaskConfig
 
 
 @dataclasses.dataclass(frozen=True)

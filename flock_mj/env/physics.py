@@ -8,9 +8,9 @@ import mujoco
 import numpy as np
 from dm_control.mujoco import engine
 
-from flock_mj.mjcf import build_xml
-from flock_mj.uav import UavConfig
-from flock_mj.world import City
+from flock_mj.env.mjcf import build_xml
+from flock_mj.env.uav import UavConfig
+from flock_mj.env.world import City
 
 # Columns of the (K, 4) view on mjData.userdata that holds the UAV state MuJoCo has no field for.
 _HEADING, _SPEED, _ARRIVED, _CRASHED = range(4)

@@ -4,7 +4,7 @@ MuJoCo (and dm_control) fix their GL backend when first imported, from the `MUJO
 environment variable, and `import flock_mj` imports MuJoCo with `MUJOCO_GL=egl` unless it is set.
 A script that renders therefore starts with::
 
-    from flock_mj.gl import select_backend
+    from flock_mj.viz.gl import select_backend
     select_backend()          # before anything renders
 
 `select_backend` honours a `MUJOCO_GL` the user set; otherwise it probes EGL, then OSMesa, each in

@@ -11,8 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from flock_mj import metrics, rewards
-from flock_mj.suite import FlockEnvironment
+from flock_mj.env import rewards
+from flock_mj.env.suite import FlockEnvironment
+from flock_mj.evaluation import metrics
 
 Policy = Callable[[Mapping[str, np.ndarray]], np.ndarray]
 """policy(time_step.observation) -> (K, 2) action in the action spec's units."""

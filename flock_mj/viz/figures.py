@@ -18,8 +18,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from flock_mj.mjcf import SHORT_RGBA, TALL_RGBA, UAV_COLOURS
-from flock_mj.rollout import Recording
+from flock_mj.env.mjcf import SHORT_RGBA, TALL_RGBA, UAV_COLOURS
+from flock_mj.evaluation.rollout import Recording
+from flock_mj.evaluation.runner import Cell
 
 TRAINING_COLUMNS = (
     "return", "success", "crash_rate", "collision_rate", "arrived", "steps",
@@ -238,3 +239,30 @@ def plot_training_curves(logs: Sequence[str | Path], path: str | Path | None = N
         axes[0].legend(fontsize=8)
     fig.suptitle(f"training curves (moving average over {window} episodes)")
     return _save(fig, path)
+
+
+def plot_success(cells: Sequence[Cell], path: Path) -> None:
+    """Success rate against flock size, one line per policy, with 95% Wilson intervals."""
+    from matplotlib.ticker import ScalarFormatter
+
+    fig = Figure(figsize=(6.4, 4.0), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    for policy in dict.fromkeys(c.policy for c in cells):
+        mine = sorted((c for c in cells if c.policy == policy), key=lambda c: c.num_uavs)
+        ks = [c.num_uavs for c in mine]
+        rate = [100 * c.success_rate for c in mine]
+        # max(0, .): at 0% or 100% the interval's end equals the rate up to rounding.
+        lo = [max(0.0, 100 * (c.success_rate - c.success_ci[0])) for c in mine]
+        hi = [max(0.0, 100 * (c.success_ci[1] - c.success_rate)) for c in mine]
+        ax.errorbar(ks, rate, yerr=[lo, hi], marker="o", capsize=3, label=policy)
+    ax.set_xscale("log")
+    ax.set_xticks(sorted({c.num_uavs for c in cells}))
+    ax.get_xaxis().set_major_formatter(ScalarFormatter())
+    ax.set_xlabel("flock size K (trained on K = 3)")
+    ax.set_ylabel("mission success, % (95% Wilson CI)")
+    ax.set_ylim(-3, 103)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)

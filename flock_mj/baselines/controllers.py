@@ -9,7 +9,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from flock_mj.uav import wrap_angles
+from flock_mj.env.uav import wrap_angles
 
 
 class GreedyController:

@@ -10,13 +10,13 @@ import numpy as np
 from dm_control.suite import base
 from dm_env import specs
 
-from flock_mj import kernels, rewards
 from flock_mj.config import check_choice, check_int, check_range
+from flock_mj.env import kernels, rewards
+from flock_mj.env.physics import FlockPhysics
+from flock_mj.env.rewards import RewardConfig
+from flock_mj.env.uav import UavConfig
+from flock_mj.env.world import WorldConfig, generate_city
 from flock_mj.errors import ActionError
-from flock_mj.physics import FlockPhysics
-from flock_mj.rewards import RewardConfig
-from flock_mj.uav import UavConfig
-from flock_mj.world import WorldConfig, generate_city
 
 PROTOCOLS = ("I", "II")
 STATE_SIZE = 17
@@ -215,6 +215,10 @@ class Navigate(base.Task):
     def neighbour_distances(self) -> np.ndarray:
         """(K, 2) metres to the neighbours in each UAV's state, inf for an empty slot."""
         return self._neighbour_dist.copy()
+
+    def refresh(self) -> None:
+        """Re-observes the physics as it is now (after UAVs were placed by hand, as tests do)."""
+        self._observe()
 
     # ------------------------------------------------------------------------------------------
     # Internals

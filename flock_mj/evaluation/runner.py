@@ -5,20 +5,20 @@ flocking metrics.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import multiprocessing as mp
 import os
 from collections.abc import Iterable, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from flock_mj import metrics, suite
 from flock_mj.config import to_dict
-from flock_mj.rollout import EpisodeResult, run_episode
-from flock_mj.task import TaskConfig
+from flock_mj.env import suite
+from flock_mj.env.suite import FlockEnvironment
+from flock_mj.env.task import TaskConfig
+from flock_mj.evaluation import metrics
+from flock_mj.evaluation.rollout import EpisodeResult, run_episode
 
 EVAL_SEED_START = 1_000_000
 """Evaluation cities use seeds from here on; training seeds are below 1_000_000 (TrainConfig)."""
@@ -59,6 +59,24 @@ def policy_task(policy: str) -> dict[str, Any]:
         return {}
     task = getattr(load_policy(policy), "task_config", None)
     return to_dict(task) if isinstance(task, TaskConfig) else {}
+
+
+def policy_env(policy: str, task: str = "navigate", num_uavs: int = 7,
+                protocol: str | None = None, seed: int = 0,
+                base: dict[str, Any] | None = None) -> FlockEnvironment:
+    """The environment in which to show `policy`: the task it was trained on (a checkpoint's
+    world, reward and protocol; the registered task's defaults for a scripted controller), with
+    `num_uavs`, `protocol` (None: the policy's own, else "I") and the city of `seed`.
+
+    Args:
+        base: task kwargs to start from instead of the policy's own (to put two policies in
+            exactly the same city).
+    """
+    kwargs = dict(policy_task(policy) if base is None else base)
+    kwargs.update(num_uavs=num_uavs, random=seed)
+    if protocol is not None:
+        kwargs["protocol"] = protocol
+    return suite.load(task, kwargs)
 
 
 def _run_chunk(job: tuple[str, str, dict[str, Any], list[int]]) -> list[dict[str, Any]]:
@@ -170,40 +188,3 @@ def _single_thread() -> None:
     import torch
 
     torch.set_num_threads(1)
-
-
-def markdown_table(cells: Sequence[Cell], paper: dict[tuple[str, int], float] | None = None
-                   ) -> str:
-    """A Markdown table of cells (and the paper's success rate per (protocol, K) if given)."""
-    head = ["policy", "protocol", "K", "episodes", "success [95% CI]"]
-    if paper:
-        head.append("paper")
-    head += ["crash", "UAV-UAV", "arrival step", "NN dist (m)", "cohesion"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for c in cells:
-        row = [c.policy, c.protocol, str(c.num_uavs), str(c.episodes),
-               f"{100 * c.success_rate:.1f}% [{100 * c.success_ci[0]:.1f}, "
-               f"{100 * c.success_ci[1]:.1f}]"]
-        if paper:
-            ref = paper.get((c.policy, c.num_uavs))
-            row.append(f"{ref:.0f}%" if ref is not None else "-")
-        row += [f"{100 * c.crash_rate:.1f}%", f"{100 * c.collision_rate:.1f}%",
-                f"{c.mean_arrival_time:.0f}", f"{c.mean_nn_distance:.1f}", f"{c.cohesion:.2f}"]
-        lines.append("| " + " | ".join(row) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def write_report(cells: Sequence[Cell], stem: str | Path, title: str = "",
-                 paper: dict[tuple[str, int], float] | None = None) -> tuple[Path, Path]:
-    """Writes `stem`.md and `stem`.json; returns their paths."""
-    stem = Path(stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    md, js = stem.with_suffix(".md"), stem.with_suffix(".json")
-    md.write_text((f"## {title}\n\n" if title else "") + markdown_table(cells, paper))
-    js.write_text(json.dumps([dataclasses.asdict(c) for c in cells], indent=1))
-    return md, js
-
-
-PAPER_TABLE2 = {("protocol1", 3): 95.0, ("protocol1", 5): 95.0, ("protocol1", 7): 90.0,
-                ("protocol2", 3): 72.0, ("protocol2", 5): 69.0, ("protocol2", 7): 51.0}
-"""Table 2 of the paper, success rates in percent, by shipped policy and K."""

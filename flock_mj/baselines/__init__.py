@@ -1,0 +1,1 @@
+"""Scripted controllers built on the environment: greedy, random and Olfati-Saber flocking."""

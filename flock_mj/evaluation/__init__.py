@@ -1,0 +1,1 @@
+"""Evaluation: episode roll-outs, flocking metrics, the Table 2 runner and report, the study."""

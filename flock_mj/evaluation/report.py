@@ -1,0 +1,47 @@
+"""Table 2 reports: Markdown and JSON from evaluated cells, beside the paper's figures."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+from flock_mj.evaluation.runner import Cell
+
+
+def markdown_table(cells: Sequence[Cell], paper: dict[tuple[str, int], float] | None = None
+                   ) -> str:
+    """A Markdown table of cells (and the paper's success rate per (protocol, K) if given)."""
+    head = ["policy", "protocol", "K", "episodes", "success [95% CI]"]
+    if paper:
+        head.append("paper")
+    head += ["crash", "UAV-UAV", "arrival step", "NN dist (m)", "cohesion"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c in cells:
+        row = [c.policy, c.protocol, str(c.num_uavs), str(c.episodes),
+               f"{100 * c.success_rate:.1f}% [{100 * c.success_ci[0]:.1f}, "
+               f"{100 * c.success_ci[1]:.1f}]"]
+        if paper:
+            ref = paper.get((c.policy, c.num_uavs))
+            row.append(f"{ref:.0f}%" if ref is not None else "-")
+        row += [f"{100 * c.crash_rate:.1f}%", f"{100 * c.collision_rate:.1f}%",
+                f"{c.mean_arrival_time:.0f}", f"{c.mean_nn_distance:.1f}", f"{c.cohesion:.2f}"]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(cells: Sequence[Cell], stem: str | Path, title: str = "",
+                 paper: dict[tuple[str, int], float] | None = None) -> tuple[Path, Path]:
+    """Writes `stem`.md and `stem`.json; returns their paths."""
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    md, js = stem.with_suffix(".md"), stem.with_suffix(".json")
+    md.write_text((f"## {title}\n\n" if title else "") + markdown_table(cells, paper))
+    js.write_text(json.dumps([dataclasses.asdict(c) for c in cells], indent=1))
+    return md, js
+
+
+PAPER_TABLE2 = {("protocol1", 3): 95.0, ("protocol1", 5): 95.0, ("protocol1", 7): 90.0,
+                ("protocol2", 3): 72.0, ("protocol2", 5): 69.0, ("protocol2", 7): 51.0}
+"""Table 2 of the paper, success rates in percent, by shipped policy and K."""

@@ -1,0 +1,147 @@
+"""The layering rules of the package, read from the source: what each layer may import."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "flock_mj"
+LAYERS = ("env", "agent", "baselines", "adapters", "evaluation", "viz")
+FORBIDDEN = {
+    "env": {"agent", "baselines", "adapters", "evaluation", "viz", "policies", "cli"},
+    "agent": {"baselines", "adapters", "evaluation", "viz", "policies", "cli"},
+    "baselines": {"agent", "adapters", "evaluation", "viz", "policies", "cli"},
+    "adapters": {"evaluation", "viz", "cli"},
+    "evaluation": {"viz", "cli"},
+}
+"""Layer -> the flock_mj subpackages and top-level modules it must not import."""
+GL_OR_PLOTS = ("matplotlib", "OpenGL", "mujoco.egl", "mujoco.osmesa", "mujoco.glfw",
+               "dm_control._render")
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(PACKAGE.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+MODULES = {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def _imports(path: Path) -> list[tuple[str, list[str]]]:
+    """Every import in the file, module-level or lazy: (module, names imported from it)."""
+    tree = ast.parse(path.read_text())
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(alias.name, []) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.append((node.module, [alias.name for alias in node.names]))
+    return out
+
+
+def _targets(module: str, names: list[str]) -> list[str]:
+    """flock_mj modules an import statement loads (`from flock_mj.env import task` -> task)."""
+    if not module.startswith("flock_mj"):
+        return []
+    found = [f"{module}.{n}" for n in names if f"{module}.{n}" in MODULES]
+    return found or ([module] if module in MODULES else [])
+
+
+def _layer(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def test_the_tree_has_every_layer() -> None:
+    for layer in LAYERS:
+        assert f"flock_mj.{layer}" in MODULES, f"missing subpackage flock_mj/{layer}/"
+    flat = sorted(m for m in MODULES if m.count(".") == 1 and _layer(m) not in LAYERS)
+    assert flat == ["flock_mj.cli", "flock_mj.config", "flock_mj.errors", "flock_mj.policies"]
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_no_layer_imports_a_layer_above_it(module: str) -> None:
+    banned = FORBIDDEN.get(_layer(module), set())
+    for imported, names in _imports(MODULES[module]):
+        for target in _targets(imported, names):
+            assert _layer(target) not in banned, f"{module} imports {target}"
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_only_viz_imports_plots_or_gl(module: str) -> None:
+    if _layer(module) == "viz":
+        return
+    for imported, _ in _imports(MODULES[module]):
+        assert not imported.startswith(GL_OR_PLOTS), f"{module} imports {imported}"
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if _layer(m) == "viz"))
+def test_viz_builds_no_environment(module: str) -> None:
+    for imported, names in _imports(MODULES[module]):
+        assert not (imported == "flock_mj.env.suite" and "load" in names), module
+        assert imported != "flock_mj.env.vector", module
+    tree = ast.parse(MODULES[module].read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            owner = node.func.value
+            if isinstance(owner, ast.Name) and owner.id in ("suite", "flock_mj"):
+                assert node.func.attr not in ("load", "load_vector"), \
+                    f"{module} builds an environment ({owner.id}.{node.func.attr})"
+
+
+def test_no_import_cycle() -> None:
+    graph = {m: set() for m in MODULES}
+    for module, path in MODULES.items():
+        for imported, names in _imports(path):
+            for target in _targets(imported, names):
+                if target != module and not module.startswith(target + "."):
+                    graph[module].add(target)
+    # The package's own __init__ re-exports from below; it is not part of any layer.
+    graph.pop("flock_mj")
+    for edges in graph.values():
+        edges.discard("flock_mj")
+    state: dict[str, int] = {}
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                cycle = [*stack[stack.index(nxt):], nxt] if nxt in stack else [node, nxt]
+                raise AssertionError("import cycle: " + " -> ".join(cycle))
+            if nxt not in state:
+                visit(nxt, [*stack, nxt])
+        state[node] = 2
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [node])
+
+
+def _private_reads(path: Path) -> list[str]:
+    """`from x import _name` from flock_mj, and `obj._name` where obj is not self/cls."""
+    tree = ast.parse(path.read_text())
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("flock_mj"):
+            found += [f"from {node.module} import {a.name}" for a in node.names
+                      if a.name.startswith("_") and not a.name.startswith("__")]
+        elif isinstance(node, ast.Attribute) and node.attr.startswith("_") \
+                and not node.attr.startswith("__"):
+            owner = node.value
+            if not (isinstance(owner, ast.Name) and owner.id in ("self", "cls")):
+                found.append(f"line {node.lineno}: .{node.attr}")
+    return found
+
+
+SOURCES = sorted([*PACKAGE.rglob("*.py"), *PACKAGE.parent.joinpath("tests").glob("*.py"),
+                  *PACKAGE.parent.joinpath("scripts").glob("*.py")])
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(PACKAGE.parent)))
+def test_no_module_reads_private_names(path: Path) -> None:
+    assert _private_reads(path) == []
