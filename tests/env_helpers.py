@@ -34,8 +34,7 @@ def teleport(
     env.physics.set_uav_state(
         np.asarray(positions, float).reshape(k, 2), np.asarray(headings, float).reshape(k),
         np.zeros(k) if speeds is None else np.asarray(speeds, float).reshape(k))
-    env.physics.sense()
-    env.task.refresh()
+    env.task.refresh(env.physics)
     return env.task.get_observation(env.physics)
 
 

@@ -8,14 +8,32 @@ because each of its ~100 array operations costs 1-3 µs on small arrays.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
-INF = math.inf
+from flock_mj.env import rewards
+from flock_mj.env.flight import (
+    ARRIVED,
+    ARRIVED_FLAG,
+    CRASHED_FLAG,
+    FLYING,
+    HEADING,
+    HIT_UAV,
+    HIT_WALL,
+    SPEED,
+)
 
-# Values of the `kind` array written by `fly`.
-FLYING, ARRIVED, HIT_WALL, HIT_UAV = 0, 1, 2, 3
+INF = math.inf
+NEIGHBOUR_FEATURES = ("forward", "left", "forward_velocity", "left_velocity", "distance")
+"""Columns of the k-nearest-neighbour observation, in the observing UAV's own frame."""
+
+
+@numba.njit(cache=True, inline="always")
+def finished(flight, i: int) -> bool:
+    """Whether UAV i has arrived or crashed."""
+    return flight[i, ARRIVED_FLAG] + flight[i, CRASHED_FLAG] > 0.5
 
 
 @numba.njit(cache=True, inline="always")
@@ -47,7 +65,7 @@ def contact(px: float, py: float, mx: float, my: float, radius: float) -> float:
 
 @numba.njit(cache=True)
 def fly(mocap_pos, mocap_quat, flight, steer, throttle, max_speed, walls, target,
-        arrival_radius, uav_radius, kind):  # pragma: no cover - compiled
+        arrival_radius, uav_radius, kind, step, finish_step, collided):  # pragma: no cover
     """One control step of eq. (1) for every flying UAV, stopping each at its first contact.
 
     Args:
@@ -60,6 +78,9 @@ def fly(mocap_pos, mocap_quat, flight, steer, throttle, max_speed, walls, target
         target: (2,) metres.
         arrival_radius, uav_radius: metres.
         kind: (K,) int8 output: FLYING, ARRIVED, HIT_WALL or HIT_UAV for this step.
+        step: this step's number in the episode (1-based).
+        finish_step: (K,) int, set to `step` for the UAVs that finish now.
+        collided: (K,) bool, set for the UAVs that hit another UAV now.
 
     Returns:
         The number of UAVs that arrived or crashed during this step.
@@ -71,17 +92,17 @@ def fly(mocap_pos, mocap_quat, flight, steer, throttle, max_speed, walls, target
         p0[i, 0] = mocap_pos[i, 0]
         p0[i, 1] = mocap_pos[i, 1]
         kind[i] = FLYING
-        if flight[i, 2] + flight[i, 3] > 0.5:
+        if finished(flight, i):
             continue
-        w = wrap_angle(flight[i, 0] + steer[i])
-        v = min(max(flight[i, 1] + throttle[i], 0.0), max_speed)
-        flight[i, 0] = w
-        flight[i, 1] = v
+        w = wrap_angle(flight[i, HEADING] + steer[i])
+        v = min(max(flight[i, SPEED] + throttle[i], 0.0), max_speed)
+        flight[i, HEADING] = w
+        flight[i, SPEED] = v
         mv[i, 0] = v * math.cos(w)
         mv[i, 1] = v * math.sin(w)
-    finished = 0
+    done = 0
     for i in range(k):
-        if flight[i, 2] + flight[i, 3] > 0.5:
+        if finished(flight, i):
             continue
         best = INF
         what = FLYING
@@ -91,7 +112,7 @@ def fly(mocap_pos, mocap_quat, flight, steer, throttle, max_speed, walls, target
             if s < best:
                 best, what = s, HIT_WALL
         for j in range(k):
-            if j == i or flight[j, 2] + flight[j, 3] > 0.5:
+            if j == i or finished(flight, j):
                 continue
             s = contact(p0[i, 0] - p0[j, 0], p0[i, 1] - p0[j, 1], mv[i, 0] - mv[j, 0],
                         mv[i, 1] - mv[j, 1], 2.0 * uav_radius)
@@ -103,18 +124,22 @@ def fly(mocap_pos, mocap_quat, flight, steer, throttle, max_speed, walls, target
             best, what = s, ARRIVED
         kind[i] = what
         if what != FLYING:
-            finished += 1
+            done += 1
         frac = best if what != FLYING else 1.0
         mocap_pos[i, 0] = p0[i, 0] + frac * mv[i, 0]
         mocap_pos[i, 1] = p0[i, 1] + frac * mv[i, 1]
-        mocap_quat[i, 0] = math.cos(flight[i, 0] / 2.0)
-        mocap_quat[i, 3] = math.sin(flight[i, 0] / 2.0)
+        mocap_quat[i, 0] = math.cos(flight[i, HEADING] / 2.0)
+        mocap_quat[i, 3] = math.sin(flight[i, HEADING] / 2.0)
     for i in range(k):
+        if kind[i] == FLYING:
+            continue
+        finish_step[i] = step
         if kind[i] == ARRIVED:
-            flight[i, 2] = 1.0
-        elif kind[i] != FLYING:
-            flight[i, 3] = 1.0
-    return finished
+            flight[i, ARRIVED_FLAG] = 1.0
+        else:
+            flight[i, CRASHED_FLAG] = 1.0
+            collided[i] = collided[i] or kind[i] == HIT_UAV
+    return done
 
 
 @numba.njit(cache=True)
@@ -134,11 +159,11 @@ def observe(mocap_pos, flight, raw_ranges, target, protocol_two, range_max, max_
     k = mocap_pos.shape[0]
     nr = raw_ranges.shape[1]
     for i in range(k):
-        xi, yi, wi = mocap_pos[i, 0], mocap_pos[i, 1], flight[i, 0]
+        xi, yi, wi = mocap_pos[i, 0], mocap_pos[i, 1], flight[i, HEADING]
         cw, sw = math.cos(wi), math.sin(wi)
         best_l, best_r, jl, jr = INF, INF, -1, -1
         for j in range(k):
-            if j == i or flight[j, 2] + flight[j, 3] > 0.5:
+            if j == i or finished(flight, j):
                 continue
             dx, dy = mocap_pos[j, 0] - xi, mocap_pos[j, 1] - yi
             d = math.sqrt(dx * dx + dy * dy)
@@ -155,7 +180,7 @@ def observe(mocap_pos, flight, raw_ranges, target, protocol_two, range_max, max_
         d1 = math.sqrt(tx * tx + ty * ty)
         target_dist[i] = d1
         state[i, 0] = wi / math.pi
-        state[i, 1] = 2.0 * flight[i, 1] / max_speed - 1.0
+        state[i, 1] = 2.0 * flight[i, SPEED] / max_speed - 1.0
         state[i, 2] = wrap_angle(math.atan2(ty, tx) - wi) / math.pi
         state[i, 5] = 2.0 * min(d1 / target_scale, 1.0) - 1.0
         for slot in range(2):
@@ -173,3 +198,79 @@ def observe(mocap_pos, flight, raw_ranges, target, protocol_two, range_max, max_
             x = range_max if x < 0.0 else min(x, range_max)
             ranges[i, r] = x
             state[i, 8 + r] = 2.0 * x / range_max - 1.0
+
+
+@numba.njit(cache=True)
+def nearest_neighbours(mocap_pos, flight, radius, max_speed, features, mask, index
+                       ):  # pragma: no cover - compiled
+    """The k nearest flying UAVs within `radius` of each UAV, in its own frame.
+
+    Slots are filled nearest first; ties go to the lower index. Finished UAVs are no one's
+    neighbour. Outputs (written in place): features (K, k, 5) with columns
+    `NEIGHBOUR_FEATURES` (positions and distance divided by `radius`, velocities by
+    2 * max_speed, so all lie in [-1, 1]), mask (K, k) float32 (1 = filled), index (K, k)
+    int (-1 = empty). Empty slots read 0.
+    """
+    n, slots = mocap_pos.shape[0], features.shape[1]
+    dist = np.empty(n)
+    for i in range(n):
+        xi, yi = mocap_pos[i, 0], mocap_pos[i, 1]
+        wi, vi = flight[i, HEADING], flight[i, SPEED]
+        cw, sw = math.cos(wi), math.sin(wi)
+        for j in range(n):
+            dx, dy = mocap_pos[j, 0] - xi, mocap_pos[j, 1] - yi
+            d = math.sqrt(dx * dx + dy * dy)
+            dist[j] = INF if (j == i or finished(flight, j) or d > radius) else d
+        for s in range(slots):
+            best, jb = INF, -1
+            for j in range(n):
+                if dist[j] < best:
+                    best, jb = dist[j], j
+            index[i, s] = jb
+            if jb < 0:
+                mask[i, s] = 0.0
+                for f in range(5):
+                    features[i, s, f] = 0.0
+                continue
+            dist[jb] = INF
+            dx, dy = mocap_pos[jb, 0] - xi, mocap_pos[jb, 1] - yi
+            wj, vj = flight[jb, HEADING], flight[jb, SPEED]
+            dvx = vj * math.cos(wj) - vi * cw
+            dvy = vj * math.sin(wj) - vi * sw
+            mask[i, s] = 1.0
+            features[i, s, 0] = (cw * dx + sw * dy) / radius
+            features[i, s, 1] = (cw * dy - sw * dx) / radius
+            features[i, s, 2] = (cw * dvx + sw * dvy) / (2.0 * max_speed)
+            features[i, s, 3] = (cw * dvy - sw * dvx) / (2.0 * max_speed)
+            features[i, s, 4] = best / radius
+
+
+class SenseParams(NamedTuple):
+    """The task constants the observation kernels read."""
+
+    protocol_two: bool
+    range_max: float
+    max_speed: float
+    target_scale: float
+    neighbour_scale: float
+    neighbour_radius: float
+
+
+@numba.njit(cache=True)
+def settle(mocap_pos, flight, raw_ranges, target, sp, rp, state, neighbours, neighbour_dist,
+           target_dist, prev_target_dist, ranges, active, was_active, arrived, kind, terms,
+           reward, nn_features, nn_mask, nn_index, with_reward):  # pragma: no cover - compiled
+    """Everything after sensing: the state (`observe`), the k-nearest neighbourhood when it has
+    slots, the active mask, and (unless at a reset) the reward of eqs. (2)-(5)."""
+    observe(mocap_pos, flight, raw_ranges, target, sp.protocol_two, sp.range_max, sp.max_speed,
+            sp.target_scale, sp.neighbour_scale, state, neighbours, neighbour_dist, target_dist,
+            ranges)
+    for i in range(mocap_pos.shape[0]):
+        active[i] = not finished(flight, i)
+        arrived[i] = flight[i, ARRIVED_FLAG] > 0.5
+    if nn_features.shape[1] > 0:
+        nearest_neighbours(mocap_pos, flight, sp.neighbour_radius, sp.max_speed, nn_features,
+                           nn_mask, nn_index)
+    if with_reward:
+        rewards.compute(rp, flight[:, SPEED], prev_target_dist, target_dist, neighbour_dist,
+                        ranges, was_active, kind, terms, reward)

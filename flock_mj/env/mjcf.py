@@ -1,12 +1,12 @@
-"""MJCF for one episode: the city's buildings, K mocap UAVs drawn with sites only, their
-rangefinders, cameras.
+"""MJCF of a flock's model: building slots, K mocap UAVs drawn with sites only, their
+rangefinders, cameras. One model is compiled per (flock size, building capacity); every reset
+writes a new city into its slots (`FlockPhysics.load_city`), with no XML.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-
-import numpy as np
 
 from flock_mj.env.uav import UavConfig
 from flock_mj.env.world import City
@@ -20,33 +20,43 @@ UAV_COLOURS = (
     (0.58, 0.40, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.50, 0.50, 0.50),
     (0.74, 0.74, 0.13), (0.09, 0.75, 0.81),
 )
+HIDDEN_Z = -1000.0
+"""Unused building slots sit this far below the ground: no ray at the altitude meets them, and
+their alpha 0 keeps them out of rays and pictures alike."""
 
 
-def uav_rgba(i: int) -> str:
-    r, g, b = UAV_COLOURS[i % len(UAV_COLOURS)]
-    return f"{r} {g} {b} 1"
+def uav_colour(i: int) -> tuple[float, float, float]:
+    """RGB of UAV i: one colour cycle for the model, the videos and the figures."""
+    return UAV_COLOURS[i % len(UAV_COLOURS)]
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelLayout:
+    """What fixes a compiled model: everything but the city itself."""
+
+    num_uavs: int
+    capacity: int
+    """Building slots of each kind (tall geoms, short sites): the world's building count."""
+    side: float
+    arrival_radius: float
+    uav: UavConfig
 
 
 def _f(x: float) -> str:
-    # 9 decimals: the model must hold the geometry the task collides with. Rounded to 4, a
-    # building shifts by up to 5e-5 m and the fan turns by up to 7.5e-6 rad, which moves a
-    # grazing ray's reading by millimetres.
-    return f"{x:.9f}".rstrip("0").rstrip(".")
+    # repr: the shortest text that reads back as the same double, so that a model compiled from
+    # this XML holds exactly the geometry that `load_city` writes into a reused one.
+    return repr(float(x))
 
 
-def build_xml(city: City, uav: UavConfig, arrival_radius: float) -> str:
-    """The compiled-ready MJCF of `city` with K = len(city.start_positions) UAVs.
+def _rgba(text: str, alpha: float) -> str:
+    return " ".join([*text.split()[:3], _f(alpha)])
 
-    Buildings taller than `uav.altitude` are cylinder geoms (`building_<i>`); the rest are cylinder
-    sites of the same name, rendered but never tested by rays, since a horizontal ray at the
-    altitude cannot meet them. UAVs are mocap bodies `uav_<k>` with sites only, so no ray ever
-    hits a UAV; their rangefinders are `uav_<k>/rf_<j>`.
-    """
-    side = city.side
-    k = len(city.start_positions)
+
+def _header(layout: ModelLayout) -> list[str]:
+    side, k = layout.side, layout.num_uavs
     cx = cy = side / 2
     top_height = (side / 2) / math.tan(math.radians(45 / 2)) * 1.08 + 200.0
-    parts = [
+    return [
         '<mujoco model="flock_city">',
         '  <compiler angle="radian"/>',
         '  <option timestep="1"/>',
@@ -63,32 +73,45 @@ def build_xml(city: City, uav: UavConfig, arrival_radius: float) -> str:
         '    <material name="ground" texture="grid" texrepeat="14 14"/>',
         "  </asset>",
         "  <worldbody>",
-        f'    <light name="sun" directional="true" pos="{_f(cx)} {_f(cy)} 2000" dir="-0.3 -0.2 -1" '
-        'castshadow="false"/>',
+        f'    <light name="sun" directional="true" pos="{_f(cx)} {_f(cy)} 2000" '
+        'dir="-0.3 -0.2 -1" castshadow="false"/>',
         f'    <geom name="ground" type="plane" pos="{_f(cx)} {_f(cy)} 0" '
         f'size="{_f(side)} {_f(side)} 1" material="ground"/>',
         f'    <camera name="top" pos="{_f(cx)} {_f(cy)} {_f(top_height)}" xyaxes="1 0 0 0 1 0" '
         'fovy="45"/>',
     ]
-    for i, (x, y, r, h) in enumerate(city.buildings):
-        kind = "geom" if h > uav.altitude else "site"
-        rgba = TALL_RGBA if h > uav.altitude else SHORT_RGBA
-        parts.append(
-            f'    <{kind} name="building_{i}" type="cylinder" pos="{_f(x)} {_f(y)} {_f(h / 2)}" '
-            f'size="{_f(r)} {_f(h / 2)}" rgba="{rgba}"/>'
-        )
-    tx, ty = city.target
-    parts.append(
-        f'    <site name="target" type="cylinder" pos="{_f(tx)} {_f(ty)} {_f(uav.altitude / 2)}" '
-        f'size="{_f(arrival_radius)} {_f(uav.altitude / 2)}" rgba="0.1 0.8 0.2 0.35"/>'
-    )
+
+
+def _buildings(layout: ModelLayout, city: City | None) -> list[str]:
+    """Slots `building_<j>` (geoms, for tall buildings) and `low_building_<j>` (sites)."""
+    altitude = layout.uav.altitude
+    tall = [b for b in (city.buildings if city is not None else []) if b[3] > altitude]
+    short = [b for b in (city.buildings if city is not None else []) if b[3] <= altitude]
+    parts = []
+    for kind, name, rgba, filled in (("geom", "building", TALL_RGBA, tall),
+                                     ("site", "low_building", SHORT_RGBA, short)):
+        for j in range(layout.capacity):
+            if j < len(filled):
+                x, y, r, h = filled[j]
+                pos, size, alpha = f"{_f(x)} {_f(y)} {_f(h / 2)}", f"{_f(r)} {_f(h / 2)}", 1.0
+            else:
+                pos, size, alpha = f"0 0 {_f(HIDDEN_Z)}", "1 1", 0.0
+            parts.append(f'    <{kind} name="{name}_{j}" type="cylinder" pos="{pos}" '
+                         f'size="{size}" rgba="{_rgba(rgba, alpha)}"/>')
+    return parts
+
+
+def _uavs(layout: ModelLayout, city: City | None) -> tuple[list[str], list[str]]:
+    uav = layout.uav
     angles = uav.rangefinder_angles()
-    sensors = []
-    for u, ((x, y), w) in enumerate(zip(city.start_positions, city.start_headings, strict=True)):
-        rgba = uav_rgba(u)
+    parts, sensors = [], []
+    for u in range(layout.num_uavs):
+        x, y = city.start_positions[u] if city is not None else (0.0, 0.0)
+        w = city.start_headings[u] if city is not None else 0.0
+        rgba = " ".join(_f(c) for c in uav_colour(u)) + " 1"
         parts += [
             f'    <body name="uav_{u}" mocap="true" pos="{_f(x)} {_f(y)} {_f(uav.altitude)}" '
-            f'euler="0 0 {_f(float(w))}">',
+            f'euler="0 0 {_f(w)}">',
             f'      <site name="uav_{u}/hull" type="box" size="2.5 1.2 0.5" rgba="{rgba}"/>',
             f'      <site name="uav_{u}/nose" type="sphere" pos="3 0 0" size="1.2" rgba="{rgba}"/>',
         ]
@@ -101,7 +124,27 @@ def build_xml(city: City, uav: UavConfig, arrival_radius: float) -> str:
                 f'    <rangefinder name="uav_{u}/rf_{j}" site="uav_{u}/rf_{j}" '
                 f'cutoff="{_f(uav.rangefinder_range)}"/>')
         parts.append("    </body>")
-    centre = city.start_positions.mean(axis=0)
+    return parts, sensors
+
+
+def build_xml(layout: ModelLayout, city: City | None = None) -> str:
+    """The MJCF of `layout`, with `city` written into its slots (None: every slot hidden).
+
+    Buildings taller than the altitude fill the geom slots `building_<j>` in their order in
+    `city.buildings`; the rest fill the site slots `low_building_<j>`, rendered but never tested
+    by rays (a horizontal ray at the altitude cannot meet them). UAVs are mocap bodies `uav_<k>`
+    with sites only, so no ray ever hits a UAV; their rangefinders are `uav_<k>/rf_<j>`.
+    """
+    uav = layout.uav
+    parts = _header(layout) + _buildings(layout, city)
+    tx, ty = city.target if city is not None else (0.0, 0.0)
+    parts.append(
+        f'    <site name="target" type="cylinder" pos="{_f(tx)} {_f(ty)} {_f(uav.altitude / 2)}" '
+        f'size="{_f(layout.arrival_radius)} {_f(uav.altitude / 2)}" rgba="0.1 0.8 0.2 0.35"/>'
+    )
+    bodies, sensors = _uavs(layout, city)
+    parts += bodies
+    centre = city.start_positions.mean(axis=0) if city is not None else (0.0, 0.0)
     parts += [
         f'    <body name="flock_anchor" mocap="true" pos="{_f(centre[0])} {_f(centre[1])} '
         f'{_f(uav.altitude)}">',
@@ -111,8 +154,3 @@ def build_xml(city: City, uav: UavConfig, arrival_radius: float) -> str:
     ]
     parts += ["  </worldbody>", "  <sensor>", *sensors, "  </sensor>", "</mujoco>"]
     return "\n".join(parts)
-
-
-def building_mask(buildings: np.ndarray, altitude: float) -> np.ndarray:
-    """(N,) bool: which buildings reach above `altitude` (and are therefore geoms)."""
-    return buildings[:, 3] > altitude

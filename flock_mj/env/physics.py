@@ -1,66 +1,118 @@
-"""A dm_control Physics for mocap UAVs: named read-outs and the fast kinematics-plus-sensing
-step.
+"""A dm_control Physics for mocap UAVs: named read-outs, the fast kinematics-plus-sensing step,
+and new cities written into a model compiled once.
 """
 
 from __future__ import annotations
+
+import dataclasses
+from typing import Any
 
 import mujoco
 import numpy as np
 from dm_control.mujoco import engine
 
-from flock_mj.env.mjcf import build_xml
+from flock_mj.env.flight import ARRIVED_FLAG, CRASHED_FLAG, FLIGHT_COLUMNS, HEADING, SPEED
+from flock_mj.env.mjcf import HIDDEN_Z, ModelLayout, build_xml
 from flock_mj.env.uav import UavConfig
 from flock_mj.env.world import City
+from flock_mj.errors import WorldError
 
-# Columns of the (K, 4) view on mjData.userdata that holds the UAV state MuJoCo has no field for.
-_HEADING, _SPEED, _ARRIVED, _CRASHED = range(4)
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeGeometry:
+    """What the task collides with this episode, beside the model (read-only arrays)."""
+
+    buildings: np.ndarray
+    """(N, 4) x, y, radius, height, metres: every building."""
+    tall: np.ndarray
+    """(M, 4) the buildings taller than the altitude, in their geom slots' order."""
+    walls: np.ndarray
+    """(M, 3) x, y and contact radius (building radius + UAV radius) of the tall buildings."""
+    target: np.ndarray
+    """(2,) metres."""
+
+    @classmethod
+    def of(cls, city: City, uav: UavConfig) -> EpisodeGeometry:
+        buildings = np.array(city.buildings, dtype=float).reshape(-1, 4)
+        tall = buildings[buildings[:, 3] > uav.altitude]
+        walls = np.ascontiguousarray(
+            np.column_stack([tall[:, 0], tall[:, 1], tall[:, 2] + uav.radius]))
+        target = np.array(city.target, dtype=float)
+        for arr in (buildings, tall, walls, target):
+            arr.setflags(write=False)
+        return cls(buildings, tall, walls, target)
 
 
 class FlockPhysics(engine.Physics):
     """Physics of one city and K UAVs.
 
     All state lives in MjData: positions and headings in `mocap_pos`/`mocap_quat`, headings, speeds
-    and arrived/crashed flags in `userdata`, so copying or pickling the physics keeps everything.
-    Views on these arrays are cached once per compiled model; the step path touches no names.
+    and arrived/crashed flags in `userdata` (columns in `flock_mj.env.flight`). The model is
+    compiled once per `ModelLayout`; `load_city` writes each new city into its building slots.
+    `copy()` and pickling keep everything (the episode's geometry travels with them).
     """
 
-    _uav_config: UavConfig
+    layout: ModelLayout
+    episode: EpisodeGeometry
 
     @classmethod
-    def from_city(cls, city: City, uav: UavConfig, arrival_radius: float) -> FlockPhysics:
-        physics = cls.from_xml_string(build_xml(city, uav, arrival_radius))
-        physics.bind_city(city, uav)
+    def for_layout(cls, layout: ModelLayout, city: City | None = None) -> FlockPhysics:
+        """Compiles the model of `layout`, with `city` already in its XML when given."""
+        physics = cls.from_xml_string(build_xml(layout, city))
+        physics.attach(layout, None if city is None else EpisodeGeometry.of(city, layout.uav))
         return physics
 
-    def load_city(self, city: City, uav: UavConfig, arrival_radius: float) -> None:
-        """Recompiles the model for a new city and places the UAVs at its start."""
-        self.reload_from_xml_string(build_xml(city, uav, arrival_radius))
-        self.bind_city(city, uav)
-
-    def bind_city(self, city: City, uav: UavConfig) -> None:
-        """Caches ids and views, and sets the start state. Called after every compile."""
+    def attach(self, layout: ModelLayout, episode: EpisodeGeometry | None) -> None:
+        """Looks up ids and caches views once per compiled model (also after copy or unpickle)."""
         m, d = self.model.ptr, self.data.ptr
+        self.layout = layout
+        k, cap = layout.num_uavs, layout.capacity
         self._m, self._d = m, d
-        self._uav_config = uav
-        k = len(city.start_positions)
-        self._k = k
         mocap_ids = m.body_mocapid[[m.body(f"uav_{i}").id for i in range(k)]]
         if not np.array_equal(mocap_ids, np.arange(k)):
             raise RuntimeError("UAV mocap ids must be 0..K-1 in order")
         self._anchor = int(m.body_mocapid[m.body("flock_anchor").id])
+        self._geom_slots = np.array([m.geom(f"building_{j}").id for j in range(cap)], int)
+        self._site_slots = np.array([m.site(f"low_building_{j}").id for j in range(cap)], int)
+        self._target_site = m.site("target").id
         self._pos = d.mocap_pos[:k]
         self._quat = d.mocap_quat[:k]
-        self._state = d.userdata.reshape(k, 4)
-        self._ranges = d.sensordata.reshape(k, uav.num_rangefinders)
-        self._range_max = uav.rangefinder_range
-        self._buildings = np.asarray(city.buildings)
-        tall = self._buildings[:, 3] > uav.altitude
-        self._tall = self._buildings[tall]
-        self._target = np.asarray(city.target)
-        self._pos[:, 2] = uav.altitude
+        self._state = d.userdata.reshape(k, FLIGHT_COLUMNS)
+        self._ranges = d.sensordata.reshape(k, layout.uav.num_rangefinders)
+        empty = City(np.zeros((0, 4)), np.zeros((k, 2)), np.zeros(k), np.zeros(2), layout.side)
+        self.episode = episode if episode is not None else EpisodeGeometry.of(empty, layout.uav)
+
+    # ----------------------------------------------------------------------------------------
+    # Episodes
+    def load_city(self, city: City, initial_speed: float) -> None:
+        """Writes `city` into the model's slots and puts the flock at its start (no recompile).
+
+        Every quantity MuJoCo's ray cast reads is written with the position and size: the
+        bounding radius and box (a geom grown past its compiled bounding sphere is missed).
+        """
+        layout, m = self.layout, self._m
+        episode = EpisodeGeometry.of(city, layout.uav)
+        tall = episode.tall
+        short = episode.buildings[episode.buildings[:, 3] <= layout.uav.altitude]
+        if max(len(tall), len(short)) > layout.capacity:
+            raise WorldError(f"a city of {len(episode.buildings)} buildings does not fit the "
+                             f"model's {layout.capacity} building slots")
+        g, s = self._geom_slots, self._site_slots
+        _write_cylinders(m.geom_pos, m.geom_size, m.geom_rgba, g, tall)
+        radius = m.geom_size[g, 0]
+        m.geom_rbound[g] = np.hypot(radius, m.geom_size[g, 1])
+        m.geom_aabb[g, :3] = 0.0
+        m.geom_aabb[g, 3] = radius
+        m.geom_aabb[g, 4] = radius
+        m.geom_aabb[g, 5] = m.geom_size[g, 1]
+        _write_cylinders(m.site_pos, m.site_size, m.site_rgba, s, short)
+        m.site_pos[self._target_site, :2] = episode.target
+        self.episode = episode
         self._state[:] = 0.0
-        self.set_uav_state(city.start_positions, city.start_headings, np.zeros(k))
-        self.sense()
+        self._pos[:, 2] = layout.uav.altitude
+        self.set_uav_state(city.start_positions, city.start_headings,
+                           np.full(layout.num_uavs, float(initial_speed)))
+        self._d.mocap_pos[self._anchor, :2] = city.start_positions.mean(axis=0)
 
     # ----------------------------------------------------------------------------------------
     # Stepping
@@ -71,12 +123,13 @@ class FlockPhysics(engine.Physics):
         self._d.time += self._m.opt.timestep
 
     def sense(self) -> None:
-        """Updates body poses and rangefinders (mj_kinematics + mj_sensorPos, see MUJOCO-FACTS)."""
+        """Updates body poses and rangefinders: mj_kinematics, then mj_sensorPos (which alone
+        would read stale poses)."""
         mujoco.mj_kinematics(self._m, self._d)
         mujoco.mj_sensorPos(self._m, self._d)
 
     def after_reset(self) -> None:
-        mujoco.mj_kinematics(self.model.ptr, self.data.ptr)
+        mujoco.mj_kinematics(self.model.ptr, self.data.ptr)  # also runs before `attach`
         mujoco.mj_sensorPos(self.model.ptr, self.data.ptr)
 
     def set_uav_state(
@@ -85,14 +138,15 @@ class FlockPhysics(engine.Physics):
         """Writes (K, 2) positions, (K,) headings and (K,) speeds into MjData (sense() follows)."""
         self._pos[:, :2] = positions
         self._quat[:, 0] = np.cos(headings / 2)
+        self._quat[:, 1:3] = 0.0
         self._quat[:, 3] = np.sin(headings / 2)
-        self._state[:, _HEADING] = headings
-        self._state[:, _SPEED] = speeds
+        self._state[:, HEADING] = headings
+        self._state[:, SPEED] = speeds
 
     def mark_finished(self, arrived: np.ndarray, crashed: np.ndarray) -> None:
         """Sets the (K,) arrived and crashed flags (they never clear within an episode)."""
-        self._state[arrived, _ARRIVED] = 1.0
-        self._state[crashed, _CRASHED] = 1.0
+        self._state[arrived, ARRIVED_FLAG] = 1.0
+        self._state[crashed, CRASHED_FLAG] = 1.0
 
     def move_camera_anchor(self, xy: np.ndarray) -> None:
         """Moves the `follow` camera's anchor body to `xy` (2,) metres at flight altitude."""
@@ -100,23 +154,38 @@ class FlockPhysics(engine.Physics):
         mujoco.mj_kinematics(self._m, self._d)
 
     def step_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Live views for the task's step path, valid until the next compile.
+        """Live views for the task's step path, valid for the life of this physics.
 
         Returns:
-            mocap positions (K, 3), mocap quaternions (K, 4), flight state (K, 4) with columns
-            heading, speed, arrived, crashed, and raw rangefinder readings (K, R).
+            mocap positions (K, 3), mocap quaternions (K, 4), flight state (K, 4) with the
+            columns of `flock_mj.env.flight`, and raw rangefinder readings (K, R).
         """
         return self._pos, self._quat, self._state, self._ranges
+
+    # ----------------------------------------------------------------------------------------
+    # Copies
+    def copy(self, share_model: bool = False) -> FlockPhysics:
+        new = super().copy(share_model)
+        assert isinstance(new, FlockPhysics)
+        new.attach(self.layout, self.episode)
+        return new
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"data": super().__getstate__(), "layout": self.layout, "episode": self.episode}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        super().__setstate__(state["data"])
+        self.attach(state["layout"], state["episode"])
 
     # ----------------------------------------------------------------------------------------
     # Named read-outs (copies, so callers may keep them)
     @property
     def num_uavs(self) -> int:
-        return self._k
+        return self.layout.num_uavs
 
     @property
     def uav_config(self) -> UavConfig:
-        return self._uav_config
+        return self.layout.uav
 
     def uav_positions(self) -> np.ndarray:
         """(K, 2) metres."""
@@ -124,23 +193,23 @@ class FlockPhysics(engine.Physics):
 
     def uav_headings(self) -> np.ndarray:
         """(K,) radians from the x axis, wrapped to (-pi, pi], as in eq. (1)."""
-        return self._state[:, _HEADING].copy()
+        return self._state[:, HEADING].copy()
 
     def uav_speeds(self) -> np.ndarray:
         """(K,) m/s."""
-        return self._state[:, _SPEED].copy()
+        return self._state[:, SPEED].copy()
 
     def uav_arrived(self) -> np.ndarray:
         """(K,) bool."""
-        return self._state[:, _ARRIVED] > 0.5
+        return self._state[:, ARRIVED_FLAG] > 0.5
 
     def uav_crashed(self) -> np.ndarray:
         """(K,) bool."""
-        return self._state[:, _CRASHED] > 0.5
+        return self._state[:, CRASHED_FLAG] > 0.5
 
     def uav_active(self) -> np.ndarray:
         """(K,) bool: still flying (neither arrived nor crashed)."""
-        return (self._state[:, _ARRIVED] + self._state[:, _CRASHED]) < 0.5
+        return (self._state[:, ARRIVED_FLAG] + self._state[:, CRASHED_FLAG]) < 0.5
 
     def raw_rangefinders(self) -> np.ndarray:
         """(K, R) MuJoCo's readings: metres, clamped at the range, -1 for a miss."""
@@ -149,17 +218,32 @@ class FlockPhysics(engine.Physics):
     def rangefinders(self) -> np.ndarray:
         """(K, R) metres; misses read the maximum range."""
         r = self._ranges
-        return np.where(r < 0.0, self._range_max, r)
+        return np.where(r < 0.0, self.layout.uav.rangefinder_range, r)
 
     def buildings(self) -> np.ndarray:
         """(N, 4) x, y, radius, height in metres: every building of the episode."""
-        return self._buildings.copy()
+        return self.episode.buildings.copy()
 
     def tall_buildings(self) -> np.ndarray:
         """(M, 4) the buildings taller than the flight altitude: the only ones a UAV can hit."""
-        return self._tall
+        return self.episode.tall.copy()
 
     def target_position(self) -> np.ndarray:
         """(2,) metres."""
-        return self._target.copy()
+        return self.episode.target.copy()
 
+
+def _write_cylinders(pos: np.ndarray, size: np.ndarray, rgba: np.ndarray, slots: np.ndarray,
+                     buildings: np.ndarray) -> None:
+    """Fills the first len(buildings) slots with (x, y, r, h) cylinders and hides the rest."""
+    n = len(buildings)
+    used, unused = slots[:n], slots[n:]
+    pos[used, 0] = buildings[:, 0]
+    pos[used, 1] = buildings[:, 1]
+    pos[used, 2] = buildings[:, 3] / 2
+    size[used, 0] = buildings[:, 2]
+    size[used, 1] = buildings[:, 3] / 2
+    rgba[used, 3] = 1.0
+    pos[unused] = (0.0, 0.0, HIDDEN_Z)
+    size[unused, :2] = 1.0
+    rgba[unused, 3] = 0.0

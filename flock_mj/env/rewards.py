@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from flock_mj.config import check_choice, check_range
+from flock_mj.env.flight import ARRIVED, HIT_WALL
 
 MUTUAL_SHAPES = ("printed", "peaked")
 
@@ -68,20 +70,36 @@ TERMS = ("transition", "mutual", "obstacle", "step", "arrival", "crash")
 """Names of the reward terms, in the order they are summed (rows of `terms`)."""
 
 
-def pack(cfg: RewardConfig) -> np.ndarray:
-    """The config as the float64 parameter vector the compiled kernel reads."""
-    return np.array([
-        cfg.speed_gain, cfg.speed_ref, 1.0 if cfg.mutual_shape == "peaked" else 0.0,
-        cfg.mutual_amplitude, cfg.mutual_rate, cfg.mutual_ideal, cfg.too_close, cfg.too_far,
-        cfg.mutual_penalty, cfg.obstacle_distance, cfg.obstacle_penalty, cfg.step_penalty,
-        cfg.arrival_reward, cfg.crash_reward,
-    ])
+class RewardParams(NamedTuple):
+    """The reward constants as the compiled kernels read them: a numba-friendly named record."""
+
+    speed_gain: float
+    speed_ref: float
+    peaked: bool
+    mutual_amplitude: float
+    mutual_rate: float
+    mutual_ideal: float
+    too_close: float
+    too_far: float
+    mutual_penalty: float
+    obstacle_distance: float
+    obstacle_penalty: float
+    step_penalty: float
+    arrival_reward: float
+    crash_reward: float
+
+
+def pack(cfg: RewardConfig) -> RewardParams:
+    """The config as the record the compiled kernels read."""
+    values = {f.name: float(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)
+              if f.name in RewardParams._fields}
+    return RewardParams(peaked=cfg.mutual_shape == "peaked", **values)
 
 
 @numba.njit(cache=True, inline="always")
 def transition(p, speed: float, d_before: float, d_after: float) -> float:
     """Eq. (2) with the sign the text means: tanh(0.2 (10 - v_{t+1})) (d1_t - d1_{t+1})."""
-    return math.tanh(p[0] * (p[1] - speed)) * (d_before - d_after)
+    return math.tanh(p.speed_gain * (p.speed_ref - speed)) * (d_before - d_after)
 
 
 @numba.njit(cache=True, inline="always")
@@ -99,14 +117,14 @@ def mutual(p, d_left: float, d_right: float) -> float:
         if math.isinf(d):
             continue
         present += 1
-        if d < p[6]:
-            return p[8]
-        if d > p[7]:
+        if d < p.too_close:
+            return p.mutual_penalty
+        if d > p.too_far:
             far = True
-        if p[2] > 0.5:
-            total += p[3] * math.exp(-p[4] * abs(d - p[5]))
+        if p.peaked:
+            total += p.mutual_amplitude * math.exp(-p.mutual_rate * abs(d - p.mutual_ideal))
         else:
-            total += p[3] * math.exp(p[4] * (d - p[5]))
+            total += p.mutual_amplitude * math.exp(p.mutual_rate * (d - p.mutual_ideal))
     if far or present == 0:
         return 0.0
     return total
@@ -118,7 +136,7 @@ def compute(p, speed, d_before, d_after, neighbour_dist, ranges, was_active, kin
     """Eqs. (2)-(5) per UAV, each term into its row of `terms` (6, K), their sum into `reward`.
 
     UAVs that were not flying at the start of the step get 0 for every term. `kind` is the
-    step's outcome per UAV from `kernels.fly` (1 = arrived, 2 or 3 = crashed).
+    step's outcome per UAV from `kernels.fly` (`ARRIVED`, `HIT_WALL` or `HIT_UAV`).
     """
     for i in range(speed.shape[0]):
         if not was_active[i]:
@@ -128,9 +146,9 @@ def compute(p, speed, d_before, d_after, neighbour_dist, ranges, was_active, kin
             continue
         terms[0, i] = transition(p, speed[i], d_before[i], d_after[i])
         terms[1, i] = mutual(p, neighbour_dist[i, 0], neighbour_dist[i, 1])
-        terms[2, i] = p[10] if ranges[i].min() < p[9] else 0.0  # eq. (4)
-        terms[3, i] = p[11]
-        terms[4, i] = p[12] if kind[i] == 1 else 0.0
-        terms[5, i] = p[13] if kind[i] >= 2 else 0.0
+        terms[2, i] = p.obstacle_penalty if ranges[i].min() < p.obstacle_distance else 0.0
+        terms[3, i] = p.step_penalty
+        terms[4, i] = p.arrival_reward if kind[i] == ARRIVED else 0.0
+        terms[5, i] = p.crash_reward if kind[i] >= HIT_WALL else 0.0
         reward[i] = terms[0, i] + terms[1, i] + terms[2, i] + terms[3, i] + terms[4, i] \
             + terms[5, i]

@@ -6,6 +6,7 @@ import contextlib
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
+import dm_env
 import numpy as np
 from dm_control.rl import control
 from dm_env import specs
@@ -21,10 +22,33 @@ TIME_LIMIT = 500
 
 
 class FlockEnvironment(control.Environment):
-    """control.Environment with the task's per-UAV (K,) reward spec."""
+    """control.Environment with the task's per-UAV (K,) reward spec and its own time limit.
+
+    The episode is truncated (step type LAST, discount 1) after `step_limit` steps; dm_control's
+    own limit is left infinite, so that `limited_to` can change ours without touching its
+    private state.
+    """
 
     _task: Navigate
-    _step_limit: float
+    _physics: FlockPhysics
+
+    def __init__(self, physics: FlockPhysics, task: Navigate, time_limit: float = TIME_LIMIT):
+        super().__init__(physics, task)
+        self._limit = float(time_limit)
+        self._truncated = False
+
+    def reset(self) -> dm_env.TimeStep:
+        self._truncated = False
+        return super().reset()
+
+    def step(self, action: Any) -> dm_env.TimeStep:
+        if self._truncated:
+            return self.reset()
+        ts = super().step(action)
+        if not ts.last() and self._task.step_count >= self._limit:
+            self._truncated = True
+            ts = ts._replace(step_type=dm_env.StepType.LAST)
+        return ts
 
     def reward_spec(self) -> specs.Array:
         return self._task.reward_spec()
@@ -34,20 +58,24 @@ class FlockEnvironment(control.Environment):
         return self._task
 
     @property
+    def physics(self) -> FlockPhysics:
+        return self._physics
+
+    @property
     def step_limit(self) -> float:
-        """Steps after which an episode is truncated (time_limit / control timestep)."""
-        return float(self._step_limit)
+        """Steps after which an episode is truncated."""
+        return self._limit
 
     @contextlib.contextmanager
     def limited_to(self, steps: int | None) -> Iterator[None]:
         """Within the block, episodes are truncated after at most `steps` steps (None: as is)."""
-        saved = self._step_limit
+        saved = self._limit
         if steps is not None:
-            self._step_limit = min(saved, steps)
+            self._limit = min(saved, steps)
         try:
             yield
         finally:
-            self._step_limit = saved
+            self._limit = saved
 
 
 def _navigate(defaults: Mapping[str, Any]) -> Callable[..., FlockEnvironment]:
@@ -63,10 +91,11 @@ def _navigate(defaults: Mapping[str, Any]) -> Callable[..., FlockEnvironment]:
         task = Navigate(config, random=random)
         time_limit = environment_kwargs.get("time_limit", TIME_LIMIT)
         check_range("environment_kwargs", "time_limit", time_limit, 1.0)
-        # A placeholder city for the first compile; every reset draws and compiles a new one.
-        city = generate_city(config.world, config.num_uavs, config.arrival_radius,
-                             np.random.RandomState(0))
-        physics = FlockPhysics.from_city(city, config.uav, config.arrival_radius)
+        # A throwaway draw, so that a world that cannot be built fails here, not at reset.
+        generate_city(config.world, config.num_uavs, config.arrival_radius,
+                      np.random.RandomState(0))
+        # One compile per environment; every reset writes a new city into the model's slots.
+        physics = FlockPhysics.for_layout(config.layout())
         return FlockEnvironment(physics, task, time_limit=float(time_limit))
     return factory
 

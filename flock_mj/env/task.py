@@ -12,6 +12,9 @@ from dm_env import specs
 
 from flock_mj.config import check_choice, check_int, check_range
 from flock_mj.env import kernels, rewards
+from flock_mj.env.buffers import StepBuffers
+from flock_mj.env.flight import HEADING, SPEED
+from flock_mj.env.mjcf import ModelLayout
 from flock_mj.env.physics import FlockPhysics
 from flock_mj.env.rewards import RewardConfig
 from flock_mj.env.uav import UavConfig
@@ -19,13 +22,19 @@ from flock_mj.env.world import WorldConfig, generate_city
 from flock_mj.errors import ActionError
 
 PROTOCOLS = ("I", "II")
-STATE_SIZE = 17
-STATE_FIELDS = (
-    "heading", "speed", "target_angle", "left_angle", "right_angle",
-    "target_distance", "left_distance", "right_distance",
-    *(f"range_{j}" for j in range(9)),
-)
-"""Names of the 17 state columns, the paper's (w, v, th1, th2, th3, d1, ..., d12)."""
+OWN_FIELDS = ("heading", "speed", "target_angle", "left_angle", "right_angle",
+              "target_distance", "left_distance", "right_distance")
+"""The first 8 state columns; one column per rangefinder follows."""
+
+
+def state_fields(num_rangefinders: int = 9) -> tuple[str, ...]:
+    """Names of the state columns: the paper's (w, v, th1, th2, th3, d1, d2, d3, d4..d12)."""
+    return (*OWN_FIELDS, *(f"range_{j}" for j in range(num_rangefinders)))
+
+
+STATE_FIELDS = state_fields(9)
+"""The paper's 17 state columns (nine rangefinders)."""
+STATE_SIZE = len(STATE_FIELDS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +51,11 @@ class TaskConfig:
     """d1 is normalised as 2 min(d1 / target_scale, 1) - 1; 2000 m spans the city's diagonal."""
     neighbour_scale: float = 100.0
     """d2, d3 are normalised as 2 min(d / neighbour_scale, 1) - 1; an empty slot reads +1."""
+    num_neighbours: int = 0
+    """k of the large-flock observation: "neighbours" (K, k, 5) and "neighbour_mask" (K, k) hold
+    each UAV's k nearest flying UAVs within `neighbour_radius`; 0 leaves them out (the paper)."""
+    neighbour_radius: float = 100.0
+    """Neighbours farther than this are not observed; features are divided by it."""
     world: WorldConfig = dataclasses.field(default_factory=WorldConfig)
     uav: UavConfig = dataclasses.field(default_factory=UavConfig)
     reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
@@ -49,10 +63,19 @@ class TaskConfig:
     def __post_init__(self) -> None:
         check_int("TaskConfig", "num_uavs", self.num_uavs, 1)
         check_choice("TaskConfig", "protocol", self.protocol, PROTOCOLS)
-        for attr in ("arrival_radius", "target_scale", "neighbour_scale"):
+        check_int("TaskConfig", "num_neighbours", self.num_neighbours, 0, 64)
+        for attr in ("arrival_radius", "target_scale", "neighbour_scale", "neighbour_radius"):
             check_range("TaskConfig", attr, getattr(self, attr), 0.0, low_open=True)
-        if self.uav.num_rangefinders != 9:
-            check_int("TaskConfig", "uav.num_rangefinders", self.uav.num_rangefinders, 9, 9)
+
+    @property
+    def state_size(self) -> int:
+        """Columns of the "state" observation: 8 plus one per rangefinder (17 in the paper)."""
+        return len(OWN_FIELDS) + self.uav.num_rangefinders
+
+    def layout(self) -> ModelLayout:
+        """What the compiled model depends on: flock size, building slots, city side, UAV."""
+        return ModelLayout(self.num_uavs, self.world.num_buildings, self.world.side,
+                           self.arrival_radius, self.uav)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,95 +100,95 @@ class Outcome:
 class Navigate(base.Task):
     """Flock from the start cluster to the target through a new city each episode.
 
-    Observations: "state" (K, 17) float32 in [-1, 1] (columns `STATE_FIELDS`); "active" (K,)
-    float32, 1 while the UAV flies; and what a scripted controller may sense, in SI units:
-    "position" (K, 2), "heading" (K,), "speed" (K,), "ranges" (K, 9), "target" (2,).
+    Observations: "state" (K, S) float32 in [-1, 1] (columns `state_fields(R)`, S = 17 with the
+    paper's nine rangefinders); "active" (K,) float32, 1 while the UAV flies; what a scripted
+    controller may sense, in SI units: "position" (K, 2), "heading" (K,), "speed" (K,),
+    "ranges" (K, R), "target" (2,); and with `num_neighbours` k > 0, "neighbours" (K, k, 5)
+    float32 in [-1, 1] and "neighbour_mask" (K, k) float32.
     A UAV that has arrived or crashed stays where it finished, is no one's neighbour, and gets
     reward 0 (every term 0) from the next step on. The episode terminates (discount 0) when no
     UAV flies; the time limit truncates it with discount 1.
     """
 
-    def __init__(self, config: TaskConfig, random: int | np.random.RandomState | None = None):
+    def __init__(self, config: TaskConfig, random: int | np.random.RandomState | None = None,
+                 buffers: StepBuffers | None = None):
+        """Args:
+            config: the task.
+            random: seed or random state of the cities.
+            buffers: arrays to write into (a vector environment's slice); None allocates.
+        """
         super().__init__(random=random)
         self.config = config
         self.arrival_radius = config.arrival_radius
         """A UAV arrives when it comes within this many metres of the target."""
-        k, nr = config.num_uavs, config.uav.num_rangefinders
+        k, uav = config.num_uavs, config.uav
         self._k = k
-        self._params = rewards.pack(config.reward)
-        self._protocol_two = config.protocol == "II"
-        self._state = np.zeros((k, STATE_SIZE), np.float32)
-        self._neighbours = np.full((k, 2), -1, np.int64)
-        self._neighbour_dist = np.full((k, 2), np.inf)
-        self._target_dist = np.zeros(k)
-        self._prev_target_dist = np.zeros(k)
-        self._ranges = np.zeros((k, nr))
-        self._kind = np.zeros(k, np.int8)
-        self._terms = np.zeros((len(rewards.TERMS), k))
-        self._reward = np.zeros(k)
-        self._finish_step = np.full(k, -1)
-        self._collided = np.zeros(k, bool)
-        self._was_active = np.ones(k, bool)
-        self._step_count = 0
+        self._buf = buffers if buffers is not None else StepBuffers.allocate(
+            (), k, config.state_size, uav.num_rangefinders, config.num_neighbours)
+        self._reward_params = rewards.pack(config.reward)
+        self._sense_params = kernels.SenseParams(
+            config.protocol == "II", uav.rangefinder_range, uav.max_speed, config.target_scale,
+            config.neighbour_scale, config.neighbour_radius)
+        self._target = np.zeros(2)
+        self._stale = True
 
     # ------------------------------------------------------------------------------------------
     # Episode
     def initialize_episode(self, physics: FlockPhysics) -> None:
-        cfg = self.config
+        cfg, b = self.config, self._buf
         city = generate_city(cfg.world, self._k, cfg.arrival_radius, self.random)
-        physics.load_city(city, cfg.uav, cfg.arrival_radius)
-        physics.set_uav_state(city.start_positions, city.start_headings,
-                              np.full(self._k, cfg.world.initial_speed))
-        physics.sense()
-        self._pos, self._quat, self._flight, self._raw_ranges = physics.step_views()
-        tall = physics.tall_buildings()
-        self._walls = np.ascontiguousarray(
-            np.column_stack([tall[:, 0], tall[:, 1], tall[:, 2] + cfg.uav.radius]))
+        physics.load_city(city, cfg.world.initial_speed)
         self._target = physics.target_position()
-        self._finish_step[:] = -1
-        self._collided[:] = False
-        self._kind[:] = kernels.FLYING
-        self._terms[:] = 0.0
-        self._reward[:] = 0.0
-        self._step_count = 0
-        self._observe()
+        b.finish_step[:] = -1
+        b.collided[:] = False
+        b.kind[:] = 0
+        b.terms[:] = 0.0
+        b.reward[:] = 0.0
+        b.steps[:] = 0
+        self._stale = True  # observed once the reset context has sensed (after_reset)
 
     def before_step(self, action: np.ndarray, physics: FlockPhysics) -> None:
-        steer, throttle = self._validated(action)
-        uav = self.config.uav
-        self._was_active = self._active
-        self._prev_target_dist[:] = self._target_dist
-        self._step_count += 1
-        finished = kernels.fly(self._pos, self._quat, self._flight, steer, throttle,
-                               uav.max_speed, self._walls, self._target, self.arrival_radius,
-                               uav.radius, self._kind)
-        if finished:
-            done = self._kind != kernels.FLYING
-            self._finish_step[done] = self._step_count
-            self._collided |= self._kind == kernels.HIT_UAV
+        steer, throttle = self.validated(action)
+        self.advance(physics, steer, throttle)
+
+    def advance(self, physics: FlockPhysics, steer: np.ndarray, throttle: np.ndarray) -> None:
+        """Eq. (1) for clipped (K,) steering and throttle; sensing and `settle` follow."""
+        uav, b = self.config.uav, self._buf
+        pos, quat, flight, _ = physics.step_views()
+        b.was_active[:] = b.active
+        b.prev_target_dist[:] = b.target_dist
+        b.steps[0] += 1
+        kernels.fly(pos, quat, flight, steer, throttle, uav.max_speed, physics.episode.walls,
+                    self._target, self.arrival_radius, uav.radius, b.kind, b.steps[0],
+                    b.finish_step, b.collided)
 
     def after_step(self, physics: FlockPhysics) -> None:
-        self._observe()
-        rewards.compute(self._params, self._flight[:, 1], self._prev_target_dist,
-                        self._target_dist, self._neighbour_dist, self._ranges, self._was_active,
-                        self._kind, self._terms, self._reward)
+        self._settle(physics, with_reward=True)
 
     def get_observation(self, physics: FlockPhysics) -> dict[str, np.ndarray]:
-        return {
-            "state": self._state.copy(),
-            "active": self._active.astype(np.float32),
-            "position": self._pos[:, :2].copy(),
-            "heading": self._flight[:, 0].copy(),
-            "speed": self._flight[:, 1].copy(),
-            "ranges": self._ranges.copy(),
+        if self._stale:
+            self._settle(physics, with_reward=False)
+        _, _, flight, _ = physics.step_views()
+        b = self._buf
+        obs = {
+            "state": b.state.copy(),
+            "active": b.active.astype(np.float32),
+            "position": physics.uav_positions(),
+            "heading": flight[:, HEADING].copy(),
+            "speed": flight[:, SPEED].copy(),
+            "ranges": b.ranges.copy(),
             "target": self._target.copy(),
         }
+        if self.config.num_neighbours:
+            obs["neighbours"] = b.nn_features.copy()
+            obs["neighbour_mask"] = b.nn_mask.copy()
+        return obs
 
     def get_reward(self, physics: FlockPhysics) -> np.ndarray:
-        return self._reward.copy()
+        return self._buf.reward.copy()
 
     def get_termination(self, physics: FlockPhysics) -> float | None:
-        return None if self._active.any() else 0.0
+        return None if self._buf.active.any() else 0.0
 
     # ------------------------------------------------------------------------------------------
     # Specs and read-outs
@@ -175,9 +198,9 @@ class Navigate(base.Task):
         return specs.BoundedArray((self._k, 2), np.float64, low, -low, name="steer_throttle")
 
     def observation_spec(self, physics: FlockPhysics) -> dict[str, specs.Array]:
-        k, r = self._k, self.config.uav.num_rangefinders
-        return {
-            "state": specs.BoundedArray((k, STATE_SIZE), np.float32, -1.0, 1.0, name="state"),
+        k, r, s = self._k, self.config.uav.num_rangefinders, self.config.state_size
+        out: dict[str, specs.Array] = {
+            "state": specs.BoundedArray((k, s), np.float32, -1.0, 1.0, name="state"),
             "active": specs.BoundedArray((k,), np.float32, 0.0, 1.0, name="active"),
             "position": specs.Array((k, 2), np.float64, name="position"),
             "heading": specs.Array((k,), np.float64, name="heading"),
@@ -185,6 +208,13 @@ class Navigate(base.Task):
             "ranges": specs.Array((k, r), np.float64, name="ranges"),
             "target": specs.Array((2,), np.float64, name="target"),
         }
+        n = self.config.num_neighbours
+        if n:
+            out["neighbours"] = specs.BoundedArray((k, n, 5), np.float32, -1.0, 1.0,
+                                                   name="neighbours")
+            out["neighbour_mask"] = specs.BoundedArray((k, n), np.float32, 0.0, 1.0,
+                                                       name="neighbour_mask")
+        return out
 
     def reward_spec(self) -> specs.Array:
         return specs.Array((self._k,), np.float64, name="reward")
@@ -192,37 +222,47 @@ class Navigate(base.Task):
     def reward_terms(self) -> dict[str, np.ndarray]:
         """The last step's reward terms, each (K,), named as in `rewards.TERMS`; they sum to
         the reward."""
-        return {name: self._terms[t].copy() for t, name in enumerate(rewards.TERMS)}
+        return {name: self._buf.terms[t].copy() for t, name in enumerate(rewards.TERMS)}
 
     def reward_term_totals(self) -> np.ndarray:
         """(6,) each reward term of the last step summed over UAVs, in `rewards.TERMS` order."""
-        return self._terms.sum(axis=1)
+        return self._buf.terms.sum(axis=1)
 
     def outcome(self, physics: FlockPhysics | None = None) -> Outcome:
         """Arrivals, crashes and UAV-UAV collisions so far in this episode."""
-        return Outcome(self._flight[:, 2] > 0.5, self._flight[:, 3] > 0.5,
-                       self._collided.copy(), self._finish_step.copy())
+        del physics
+        b = self._buf
+        return Outcome(b.arrived.copy(), ~b.active & ~b.arrived, b.collided.copy(),
+                       b.finish_step.copy())
 
     @property
     def step_count(self) -> int:
         """Steps taken in this episode."""
-        return self._step_count
+        return int(self._buf.steps[0])
 
     def neighbours(self) -> np.ndarray:
         """(K, 2) indices of the neighbours in each UAV's state, -1 for an empty slot."""
-        return self._neighbours.copy()
+        return self._buf.neighbours.copy()
 
     def neighbour_distances(self) -> np.ndarray:
         """(K, 2) metres to the neighbours in each UAV's state, inf for an empty slot."""
-        return self._neighbour_dist.copy()
+        return self._buf.neighbour_dist.copy()
 
-    def refresh(self) -> None:
+    def nearest_neighbours(self) -> np.ndarray:
+        """(K, k) indices of each UAV's k nearest observed neighbours, -1 for an empty slot."""
+        return self._buf.nn_index.copy()
+
+    def refresh(self, physics: FlockPhysics) -> None:
         """Re-observes the physics as it is now (after UAVs were placed by hand, as tests do)."""
-        self._observe()
+        physics.sense()
+        self._settle(physics, with_reward=False)
 
-    # ------------------------------------------------------------------------------------------
-    # Internals
-    def _validated(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def validated(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K,) steering and throttle clipped to the UAV's limits.
+
+        Raises:
+            ActionError: not numeric, the wrong shape, or not finite.
+        """
         uav = self.config.uav
         allowed = (f"allowed: a ({self._k}, 2) array of finite floats, one (steering, throttle) "
                    f"row per UAV; steering is clipped to [-{uav.max_steer:.4f}, "
@@ -243,10 +283,13 @@ class Navigate(base.Task):
         return (np.clip(a[:, 0], -uav.max_steer, uav.max_steer),
                 np.clip(a[:, 1], -uav.max_throttle, uav.max_throttle))
 
-    def _observe(self) -> None:
-        cfg, uav = self.config, self.config.uav
-        kernels.observe(self._pos, self._flight, self._raw_ranges, self._target,
-                        self._protocol_two, uav.rangefinder_range, uav.max_speed,
-                        cfg.target_scale, cfg.neighbour_scale, self._state, self._neighbours,
-                        self._neighbour_dist, self._target_dist, self._ranges)
-        self._active = self._flight[:, 2] + self._flight[:, 3] < 0.5
+    # ------------------------------------------------------------------------------------------
+    # Internals
+    def _settle(self, physics: FlockPhysics, with_reward: bool) -> None:
+        b = self._buf
+        pos, _, flight, raw = physics.step_views()
+        kernels.settle(pos, flight, raw, self._target, self._sense_params, self._reward_params,
+                       b.state, b.neighbours, b.neighbour_dist, b.target_dist,
+                       b.prev_target_dist, b.ranges, b.active, b.was_active, b.arrived, b.kind,
+                       b.terms, b.reward, b.nn_features, b.nn_mask, b.nn_index, with_reward)
+        self._stale = False

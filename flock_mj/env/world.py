@@ -7,9 +7,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numba
 import numpy as np
 
 from flock_mj.config import check_int, check_range
+from flock_mj.env.uav import wrap_angles
 from flock_mj.errors import WorldError
 
 
@@ -20,7 +22,8 @@ class WorldConfig:
     side: float = 1414.0
     """Side of the square city; 1414 m gives the paper's 2 km^2 (§3.1)."""
     num_buildings: int = 120
-    """Buildings per episode: 74% of straight start-target lines meet a tall one (300 seeds)."""
+    """Buildings per episode; most straight start-target lines meet a tall one
+    (tests/test_env_world.py measures the share over 200 seeds)."""
     height_range: tuple[float, float] = (30.0, 200.0)
     """Building heights are U(30, 200) m (§3.1)."""
     radius_range: tuple[float, float] = (10.0, 30.0)
@@ -45,6 +48,11 @@ class WorldConfig:
     """Speed of every UAV at departure, m/s: the flock starts in flight (the paper is silent)."""
     max_attempts: int = 50_000
     """Rejection-sampling budget for placing buildings."""
+    reserved_flock_size: int = 50
+    """The start area kept free of buildings fits a flock this large, so that one seed gives the
+    same buildings, start centre and target for every flock size up to it (larger flocks widen
+    the free area and so change the city; in a world too small for it, only the flock's own
+    cluster is kept free)."""
 
     def __post_init__(self) -> None:
         name = "WorldConfig"
@@ -60,6 +68,7 @@ class WorldConfig:
         check_range(name, "start_spacing", self.start_spacing, 2 * self.start_jitter, low_open=True)
         check_range(name, "heading_noise", self.heading_noise, 0.0, math.pi)
         check_int(name, "max_attempts", self.max_attempts, 1)
+        check_int(name, "reserved_flock_size", self.reserved_flock_size, 1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,13 +96,23 @@ def start_offsets(num_uavs: int, spacing: float) -> np.ndarray:
     return grid * spacing
 
 
+def cluster_radius(num_uavs: int, config: WorldConfig) -> float:
+    """Radius of the start cluster of `num_uavs` UAVs, jitter included, metres."""
+    offsets = start_offsets(num_uavs, config.start_spacing)
+    return float(np.max(np.hypot(offsets[:, 0], offsets[:, 1]))) + config.start_jitter
+
+
 def generate_city(
     config: WorldConfig,
     num_uavs: int,
     arrival_radius: float,
     random: np.random.RandomState,
 ) -> City:
-    """Draws a city: start cluster, target, then non-overlapping buildings around them.
+    """Draws a city: start centre and target, buildings around them, then the flock's start.
+
+    The city (buildings, start centre, target) is drawn first, with a start area sized for
+    `config.reserved_flock_size` UAVs, so that it depends on the seed alone for every
+    `num_uavs` up to that size; the flock's jitter and headings are drawn after it.
 
     Args:
         config: the world's parameters.
@@ -105,30 +124,46 @@ def generate_city(
         WorldError: if start and target cannot both fit, or the buildings cannot be placed.
     """
     offsets = start_offsets(num_uavs, config.start_spacing)
-    cluster_radius = float(np.max(np.hypot(offsets[:, 0], offsets[:, 1]))) + config.start_jitter
-    lo, hi = config.edge_margin + cluster_radius, config.side - config.edge_margin - cluster_radius
+    own = cluster_radius(num_uavs, config)
+    reserved = max(own, cluster_radius(config.reserved_flock_size, config))
+    bounds = _start_bounds(config, reserved)
+    if bounds is None:  # the reserved area does not fit this world: keep only the flock's own
+        reserved = own
+        bounds = _start_bounds(config, reserved)
+    if bounds is None:
+        raise WorldError(
+            f"cannot place start and target: side={config.side} m with edge_margin="
+            f"{config.edge_margin} m and a start cluster of radius {own:.1f} m "
+            f"(num_uavs={num_uavs}) leaves no start-target pair "
+            f"min_start_target_distance={config.min_start_target_distance} m apart; "
+            "enlarge side or reduce the margin, cluster or distance"
+        )
+    lo, hi, t_lo, t_hi = bounds
+    start, target = _start_and_target(config, lo, hi, t_lo, t_hi, random)
+    keep_out = np.array([[start[0], start[1], reserved + config.start_clearance],
+                         [target[0], target[1], arrival_radius + config.target_clearance]])
+    buildings = _place_buildings(config, keep_out, random)
+    jitter = random.uniform(-config.start_jitter, config.start_jitter, size=(num_uavs, 2))
+    positions = start + offsets + jitter
+    bearing = math.atan2(target[1] - start[1], target[0] - start[0])
+    headings = wrap_angles(
+        bearing + random.uniform(-config.heading_noise, config.heading_noise, num_uavs))
+    for arr in (buildings, positions, headings, target):
+        arr.setflags(write=False)
+    return City(buildings, positions, headings, target, config.side)
+
+
+def _start_bounds(config: WorldConfig, reserved: float
+                  ) -> tuple[float, float, float, float] | None:
+    """(lo, hi) of the start centre and (lo, hi) of the target per axis, or None if no pair
+    min_start_target_distance apart fits."""
+    lo, hi = config.edge_margin + reserved, config.side - config.edge_margin - reserved
     t_lo, t_hi = config.edge_margin, config.side - config.edge_margin
     # The farthest two points of the allowed squares are their opposite corners.
     reach = math.hypot(max(hi, t_hi) - min(lo, t_lo), max(hi, t_hi) - min(lo, t_lo))
     if hi <= lo or t_hi <= t_lo or reach < config.min_start_target_distance:
-        raise WorldError(
-            f"cannot place start and target: side={config.side} m with edge_margin="
-            f"{config.edge_margin} m and a start cluster of radius {cluster_radius:.1f} m "
-            f"(num_uavs={num_uavs}) allows start-target distances up to {max(reach, 0.0):.0f} m, "
-            f"but min_start_target_distance={config.min_start_target_distance} m; "
-            "enlarge side or reduce the margin, cluster or distance"
-        )
-    start, target = _start_and_target(config, lo, hi, t_lo, t_hi, random)
-    jitter = random.uniform(-config.start_jitter, config.start_jitter, size=(num_uavs, 2))
-    positions = start + offsets + jitter
-    bearing = math.atan2(target[1] - start[1], target[0] - start[0])
-    headings = bearing + random.uniform(-config.heading_noise, config.heading_noise, num_uavs)
-    keep_out = np.array([[start[0], start[1], cluster_radius + config.start_clearance],
-                         [target[0], target[1], arrival_radius + config.target_clearance]])
-    buildings = _place_buildings(config, keep_out, random)
-    for arr in (buildings, positions, headings, target):
-        arr.setflags(write=False)
-    return City(buildings, positions, headings, target, config.side)
+        return None
+    return lo, hi, t_lo, t_hi
 
 
 def _start_and_target(
@@ -146,30 +181,29 @@ def _start_and_target(
     )
 
 
+_CANDIDATES_PER_DRAW = 512
+"""Building candidates drawn from the random state at a time (x, y, radius, height each)."""
+
+
 def _place_buildings(
     config: WorldConfig, keep_out: np.ndarray, random: np.random.RandomState
 ) -> np.ndarray:
-    """Rejection-samples buildings; `keep_out` rows are (x, y, radius) discs to keep free."""
+    """Rejection-samples buildings; `keep_out` rows are (x, y, radius) discs to keep free.
+
+    Candidates are drawn in blocks and tested in compiled code: every block is drawn whole, so
+    the draws consumed depend on the seed alone. Python rejection sampling cost 4.3 ms a city.
+    """
     n = config.num_buildings
     out = np.zeros((n, 4))
-    placed = 0
-    r_lo, r_hi = config.radius_range
-    h_lo, h_hi = config.height_range
-    for _ in range(config.max_attempts):
-        if placed == n:
-            break
-        x, y = random.uniform(0.0, config.side, size=2)
-        r = random.uniform(r_lo, r_hi)
-        h = random.uniform(h_lo, h_hi)
-        dk = np.hypot(keep_out[:, 0] - x, keep_out[:, 1] - y)
-        if np.any(dk < keep_out[:, 2] + r):
-            continue
-        if placed:
-            db = np.hypot(out[:placed, 0] - x, out[:placed, 1] - y)
-            if np.any(db < out[:placed, 2] + r + config.building_gap):
-                continue
-        out[placed] = (x, y, r, h)
-        placed += 1
+    placed, tried = 0, 0
+    while placed < n and tried < config.max_attempts:
+        m = min(_CANDIDATES_PER_DRAW, config.max_attempts - tried)
+        candidates = np.empty((m, 4))
+        candidates[:, :2] = random.uniform(0.0, config.side, size=(m, 2))
+        candidates[:, 2] = random.uniform(*config.radius_range, size=m)
+        candidates[:, 3] = random.uniform(*config.height_range, size=m)
+        placed = _accept(candidates, keep_out, config.building_gap, out, placed)
+        tried += m
     if placed < n:
         raise WorldError(
             f"placed only {placed} of num_buildings={n} buildings (radius_range="
@@ -177,3 +211,27 @@ def _place_buildings(
             f"square within max_attempts={config.max_attempts}; reduce num_buildings or radii"
         )
     return out
+
+
+@numba.njit(cache=True)
+def _accept(candidates, keep_out, gap, out, placed):  # pragma: no cover - compiled
+    """Appends to `out` each candidate clear of the keep-out discs and of the buildings placed
+    so far (walls at least `gap` apart); returns the new count."""
+    for c in range(candidates.shape[0]):
+        if placed == out.shape[0]:
+            break
+        x, y, r = candidates[c, 0], candidates[c, 1], candidates[c, 2]
+        ok = True
+        for j in range(keep_out.shape[0]):
+            if math.hypot(keep_out[j, 0] - x, keep_out[j, 1] - y) < keep_out[j, 2] + r:
+                ok = False
+                break
+        for j in range(placed):
+            if not ok:
+                break
+            if math.hypot(out[j, 0] - x, out[j, 1] - y) < out[j, 2] + r + gap:
+                ok = False
+        if ok:
+            out[placed, :] = candidates[c, :]
+            placed += 1
+    return placed
