@@ -132,3 +132,17 @@ def test_uav_between_a_uav_and_a_wall_is_transparent() -> None:
     ranges = env.physics.rangefinders()
     assert ranges[0, 4] == pytest.approx(40.0, abs=TOL)  # ray 4 is straight ahead
     np.testing.assert_allclose(ranges, _analytic(env), rtol=0, atol=TOL)
+
+
+def test_rangefinders_match_ray_circle_cast_over_many_resets() -> None:
+    """One compiled model, 12 cities written into it: the rays see each city's buildings."""
+    env = make("navigate", 40, num_uavs=5)
+    rng = np.random.default_rng(40)
+    hits = 0
+    for _ in range(12):
+        env.reset()
+        teleport(env, *_beside_buildings(env, rng))
+        expected = _analytic(env)
+        np.testing.assert_allclose(env.physics.rangefinders(), expected, rtol=0, atol=TOL)
+        hits += int(np.sum(expected < 100.0))
+    assert hits >= 12 * 5 * 2

@@ -100,7 +100,8 @@ class FlockPhysics(engine.Physics):
         g, s = self._geom_slots, self._site_slots
         _write_cylinders(m.geom_pos, m.geom_size, m.geom_rgba, g, tall)
         radius = m.geom_size[g, 0]
-        m.geom_rbound[g] = np.hypot(radius, m.geom_size[g, 1])
+        half = m.geom_size[g, 1]
+        m.geom_rbound[g] = np.sqrt(radius * radius + half * half)  # as the compiler does
         m.geom_aabb[g, :3] = 0.0
         m.geom_aabb[g, 3] = radius
         m.geom_aabb[g, 4] = radius
