@@ -4,6 +4,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from flock_mj.env.suite import ALL_TASKS, FlockEnvironment, load
+from flock_mj.env.vector import FlockVectorEnv, load_vector
 from flock_mj.errors import (
     ActionError,
     CheckpointError,
@@ -18,9 +19,11 @@ __all__ = [
     "CheckpointError",
     "ConfigError",
     "FlockEnvironment",
+    "FlockVectorEnv",
     "FlockError",
     "WorldError",
     "load",
+    "load_vector",
     "load_policy",
 ]
 

@@ -274,3 +274,45 @@ def settle(mocap_pos, flight, raw_ranges, target, sp, rp, state, neighbours, nei
     if with_reward:
         rewards.compute(rp, flight[:, SPEED], prev_target_dist, target_dist, neighbour_dist,
                         ranges, was_active, kind, terms, reward)
+
+
+@numba.njit(cache=True)
+def advance_batch(pos_l, quat_l, flight_l, walls_l, targets, running, steer, throttle,
+                  max_speed, arrival_radius, uav_radius, active, was_active, target_dist,
+                  prev_target_dist, steps, kind, finish_step, collided):  # pragma: no cover
+    """`Navigate.advance` for every running flock b of a batch: (B, K) actions; per-flock
+    MjData views in typed lists; the other arrays (B, ...)."""
+    for b in range(len(pos_l)):
+        if not running[b]:
+            continue
+        was_active[b, :] = active[b, :]
+        prev_target_dist[b, :] = target_dist[b, :]
+        steps[b, 0] += 1
+        fly(pos_l[b], quat_l[b], flight_l[b], steer[b], throttle[b], max_speed, walls_l[b],
+            targets[b], arrival_radius, uav_radius, kind[b], steps[b, 0], finish_step[b],
+            collided[b])
+
+
+@numba.njit(cache=True)
+def settle_batch(pos_l, flight_l, raw_l, targets, running, sp, rp, state, neighbours,
+                 neighbour_dist, target_dist, prev_target_dist, ranges, active, was_active,
+                 arrived, kind, terms, reward, nn_features, nn_mask, nn_index
+                 ):  # pragma: no cover - compiled
+    """`settle` (with the reward) for every running flock b of a batch."""
+    for b in range(len(pos_l)):
+        if running[b]:
+            settle(pos_l[b], flight_l[b], raw_l[b], targets[b], sp, rp, state[b], neighbours[b],
+                   neighbour_dist[b], target_dist[b], prev_target_dist[b], ranges[b],
+                   active[b], was_active[b], arrived[b], kind[b], terms[b], reward[b],
+                   nn_features[b], nn_mask[b], nn_index[b], True)
+
+
+@numba.njit(cache=True)
+def gather_batch(pos_l, flight_l, position, heading, speed):  # pragma: no cover - compiled
+    """Copies every flock's (K, 2) positions, (K,) headings and speeds into (B, ...) arrays."""
+    for b in range(len(pos_l)):
+        for i in range(pos_l[b].shape[0]):
+            position[b, i, 0] = pos_l[b][i, 0]
+            position[b, i, 1] = pos_l[b][i, 1]
+            heading[b, i] = flight_l[b][i, HEADING]
+            speed[b, i] = flight_l[b][i, SPEED]

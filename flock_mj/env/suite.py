@@ -12,6 +12,7 @@ from dm_control.rl import control
 from dm_env import specs
 
 from flock_mj.config import check_range, field_names, from_mapping
+from flock_mj.env.buffers import StepBuffers
 from flock_mj.env.physics import FlockPhysics
 from flock_mj.env.task import Navigate, TaskConfig
 from flock_mj.env.world import generate_city
@@ -79,8 +80,8 @@ class FlockEnvironment(control.Environment):
 
 
 def _navigate(defaults: Mapping[str, Any]) -> Callable[..., FlockEnvironment]:
-    def factory(task_kwargs: Mapping[str, Any], environment_kwargs: Mapping[str, Any]
-                ) -> FlockEnvironment:
+    def factory(task_kwargs: Mapping[str, Any], environment_kwargs: Mapping[str, Any],
+                buffers: StepBuffers | None = None) -> FlockEnvironment:
         kwargs = dict(task_kwargs)
         random = kwargs.pop("random", None)
         merged = {**defaults, **kwargs}
@@ -88,7 +89,7 @@ def _navigate(defaults: Mapping[str, Any]) -> Callable[..., FlockEnvironment]:
             # A mapping refines the task's world; a WorldConfig given whole replaces it.
             merged["world"] = {**defaults["world"], **kwargs["world"]}
         config = from_mapping(TaskConfig, merged)
-        task = Navigate(config, random=random)
+        task = Navigate(config, random=random, buffers=buffers)
         time_limit = environment_kwargs.get("time_limit", TIME_LIMIT)
         check_range("environment_kwargs", "time_limit", time_limit, 1.0)
         # A throwaway draw, so that a world that cannot be built fails here, not at reset.
@@ -129,6 +130,16 @@ def load(
     Raises:
         ValueError: unknown task name or kwarg (the message lists the allowed ones), or a bad value.
     """
+    return build(task_name, task_kwargs, environment_kwargs)
+
+
+def build(
+    task_name: str,
+    task_kwargs: Mapping[str, Any] | None = None,
+    environment_kwargs: Mapping[str, Any] | None = None,
+    buffers: StepBuffers | None = None,
+) -> FlockEnvironment:
+    """`load`, with the task writing into `buffers` (a vector environment's slice) if given."""
     if task_name not in _TASKS:
         raise ConfigError(f"unknown task {task_name!r}; allowed: {list(ALL_TASKS)}")
     task_kwargs = dict(task_kwargs or {})
@@ -138,7 +149,7 @@ def load(
         unknown = sorted(set(given) - set(allowed))
         if unknown:
             raise ConfigError(f"unknown {what} {unknown}; allowed: {list(allowed)}")
-    return _TASKS[task_name](task_kwargs, environment_kwargs)
+    return _TASKS[task_name](task_kwargs, environment_kwargs, buffers)
 
 
-__all__ = ["ALL_TASKS", "FlockEnvironment", "load"]
+__all__ = ["ALL_TASKS", "FlockEnvironment", "build", "load"]

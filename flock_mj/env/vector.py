@@ -1,0 +1,238 @@
+"""B flock environments stepped together: one compiled kernel call over every B x K UAV, and
+MuJoCo's sensing of the B models on a thread pool (MuJoCo releases the GIL inside its calls).
+
+Environment b is exactly `flock_mj.load(task_name, {**task_kwargs, "random": seed + b})`: its
+task writes into slice b of shared arrays, so resets run the single environment's own code and
+steps run its kernels, only batched.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, NamedTuple
+
+import dm_env
+import mujoco
+import numpy as np
+from numba.typed import List
+
+from flock_mj.env import kernels, rewards, suite
+from flock_mj.env.buffers import StepBuffers
+from flock_mj.errors import ActionError, ConfigError
+
+
+class VectorTimeStep(NamedTuple):
+    """A batch of dm_env time steps. Rows of environments that start a new episode at this call
+    read step type FIRST, reward 0 and discount 1."""
+
+    step_type: np.ndarray
+    """(B,) int8 dm_env.StepType values."""
+    reward: np.ndarray | None
+    """(B, K) per-UAV rewards; None at `reset()`."""
+    discount: np.ndarray | None
+    """(B,) 0 where the episode terminated, else 1; None at `reset()`."""
+    observation: dict[str, np.ndarray]
+    """The single environment's observation keys with a leading (B,) axis."""
+
+    def first(self) -> np.ndarray:
+        return self.step_type == dm_env.StepType.FIRST
+
+    def last(self) -> np.ndarray:
+        return self.step_type == dm_env.StepType.LAST
+
+
+class FlockVectorEnv:
+    """`num_envs` environments of one task, dm_env style, with (B, K, 2) actions."""
+
+    def __init__(self, task_name: str, num_envs: int, task_kwargs: Mapping[str, Any] | None = None,
+                 environment_kwargs: Mapping[str, Any] | None = None, threads: int = 2):
+        """Args:
+            task_name: one of `flock_mj.ALL_TASKS`.
+            num_envs: B >= 1.
+            task_kwargs: as for `flock_mj.load`; "random" must be an int seed s (default 0):
+                environment b draws its cities from seed s + b.
+            environment_kwargs: as for `flock_mj.load`.
+            threads: sensing threads (1: sense in the calling thread).
+
+        Raises:
+            ConfigError (a ValueError): bad num_envs, seed or threads, and whatever `load` rejects.
+        """
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) \
+                or num_envs < 1:
+            raise ConfigError(f"num_envs = {num_envs!r}; allowed: an int >= 1")
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ConfigError(f"threads = {threads!r}; allowed: an int >= 1")
+        kwargs = dict(task_kwargs or {})
+        seed = kwargs.pop("random", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ConfigError(f"random = {seed!r}; allowed: an int seed >= 0 (environment b "
+                              "uses seed + b)")
+        first = suite.build(task_name, {**kwargs, "random": int(seed)}, environment_kwargs)
+        config = first.task.config
+        self.config = config
+        self.num_envs = b = int(num_envs)
+        self.num_uavs = k = config.num_uavs
+        self._buf = StepBuffers.allocate((b,), k, config.state_size,
+                                         config.uav.num_rangefinders, config.num_neighbours)
+        self.envs = [suite.build(task_name, {**kwargs, "random": int(seed) + i},
+                                 environment_kwargs, buffers=self._buf.select(i))
+                     for i in range(b)]
+        self._limit = first.step_limit
+        del first
+        views = [env.physics.step_views() for env in self.envs]
+        self._pos, self._quat, self._flight, self._raw = (_typed([v[j] for v in views])
+                                                          for j in range(4))
+        self._walls = _typed([env.physics.episode.walls for env in self.envs])
+        self._mjs = [(env.physics.model.ptr, env.physics.data.ptr) for env in self.envs]
+        self._targets = np.zeros((b, 2))
+        self._pending = np.ones(b, bool)
+        self._sense_params = kernels.SenseParams(
+            config.protocol == "II", config.uav.rangefinder_range, config.uav.max_speed,
+            config.target_scale, config.neighbour_scale, config.neighbour_radius)
+        self._reward_params = rewards.pack(config.reward)
+        chunks = np.array_split(np.arange(b), min(threads, b))
+        self._chunks = [c for c in chunks if len(c)]
+        self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
+        self._scratch = (np.zeros((b, k, 2)), np.zeros((b, k)), np.zeros((b, k)))
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self) -> VectorTimeStep:
+        """Starts a new episode in every environment."""
+        for i in range(self.num_envs):
+            self._reset_one(i)
+        step_type = np.full(self.num_envs, dm_env.StepType.FIRST, np.int8)
+        return VectorTimeStep(step_type, None, None, self._observation())
+
+    def step(self, actions: np.ndarray) -> VectorTimeStep:
+        """Steps every environment; one whose episode ended at the previous call starts its next
+        episode instead (its row of `actions` is ignored), as dm_env does.
+
+        Args:
+            actions: (B, K, 2) steering (rad) and throttle, clipped like the single env's.
+
+        Raises:
+            ActionError (a ValueError): wrong shape, not numeric, or not finite (names the env).
+        """
+        steer, throttle = self._validated(actions)
+        restart = self._pending.copy()
+        for i in np.flatnonzero(restart):
+            self._reset_one(int(i))
+        running = ~restart
+        buf, uav = self._buf, self.config.uav
+        kernels.advance_batch(self._pos, self._quat, self._flight, self._walls, self._targets,
+                              running, steer, throttle, uav.max_speed, self.config.arrival_radius,
+                              uav.radius, buf.active, buf.was_active, buf.target_dist,
+                              buf.prev_target_dist, buf.steps, buf.kind, buf.finish_step,
+                              buf.collided)
+        self._sense(running)
+        kernels.settle_batch(self._pos, self._flight, self._raw, self._targets, running,
+                             self._sense_params, self._reward_params, buf.state, buf.neighbours,
+                             buf.neighbour_dist, buf.target_dist, buf.prev_target_dist,
+                             buf.ranges, buf.active, buf.was_active, buf.arrived, buf.kind,
+                             buf.terms, buf.reward, buf.nn_features, buf.nn_mask, buf.nn_index)
+        terminated = running & ~buf.active.any(axis=1)
+        truncated = running & ~terminated & (buf.steps[:, 0] >= self._limit)
+        self._pending = terminated | truncated
+        step_type = np.where(restart, dm_env.StepType.FIRST, dm_env.StepType.MID).astype(np.int8)
+        step_type[self._pending] = dm_env.StepType.LAST
+        reward = np.where(running[:, None], buf.reward, 0.0)
+        discount = np.where(terminated, 0.0, 1.0)
+        return VectorTimeStep(step_type, reward, discount, self._observation())
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    # ------------------------------------------------------------------------------------------
+    def action_spec(self) -> Any:
+        """The single environment's (K, 2) action spec; actions carry a leading (B,) axis."""
+        return self.envs[0].action_spec()
+
+    def observation_spec(self) -> dict[str, Any]:
+        """The single environment's observation specs; observations carry a leading (B,)."""
+        return self.envs[0].observation_spec()
+
+    def outcomes(self) -> list[Any]:
+        """Each environment's `Navigate.outcome()` so far in its episode."""
+        return [env.task.outcome() for env in self.envs]
+
+    # ------------------------------------------------------------------------------------------
+    def _reset_one(self, i: int) -> None:
+        env = self.envs[i]
+        env.reset()
+        self._walls[i] = env.physics.episode.walls
+        self._targets[i] = env.physics.episode.target
+        self._pending[i] = False
+
+    def _sense(self, running: np.ndarray) -> None:
+        if self._pool is None:
+            _sense_all(self._mjs, self._chunks[0], running)
+            return
+        futures = [self._pool.submit(_sense_all, self._mjs, c, running) for c in self._chunks]
+        for f in futures:
+            f.result()
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        buf = self._buf
+        position, heading, speed = self._scratch
+        kernels.gather_batch(self._pos, self._flight, position, heading, speed)
+        obs = {
+            "state": buf.state.copy(),
+            "active": buf.active.astype(np.float32),
+            "position": position.copy(),
+            "heading": heading.copy(),
+            "speed": speed.copy(),
+            "ranges": buf.ranges.copy(),
+            "target": self._targets.copy(),
+        }
+        if self.config.num_neighbours:
+            obs["neighbours"] = buf.nn_features.copy()
+            obs["neighbour_mask"] = buf.nn_mask.copy()
+        return obs
+
+    def _validated(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b, k, uav = self.num_envs, self.num_uavs, self.config.uav
+        allowed = (f"allowed: a ({b}, {k}, 2) array of finite floats (environment, UAV, "
+                   "(steering, throttle))")
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise ActionError(f"actions are not numeric ({e}); {allowed}") from e
+        if a.shape != (b, k, 2):
+            raise ActionError(f"actions have shape {a.shape}; {allowed}")
+        bad = ~np.isfinite(a)
+        if bad.any():
+            envs = sorted(set(np.nonzero(bad)[0].tolist()))
+            raise ActionError(f"actions of environments {envs} have non-finite values "
+                              f"{a[bad][:6].tolist()}; {allowed}")
+        return (np.clip(a[..., 0], -uav.max_steer, uav.max_steer),
+                np.clip(a[..., 1], -uav.max_throttle, uav.max_throttle))
+
+
+def _typed(arrays: list[np.ndarray]) -> Any:
+    out = List()
+    for a in arrays:
+        out.append(a)
+    return out
+
+
+def _sense_all(mjs: list[tuple[Any, Any]], chunk: np.ndarray, running: np.ndarray) -> None:
+    """Senses the running environments of one chunk (MuJoCo releases the GIL in each call)."""
+    for i in chunk:
+        if running[i]:
+            m, d = mjs[i]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_sensorPos(m, d)
+            d.time += m.opt.timestep
+
+
+def load_vector(task_name: str, num_envs: int, task_kwargs: Mapping[str, Any] | None = None,
+                environment_kwargs: Mapping[str, Any] | None = None, threads: int = 2
+                ) -> FlockVectorEnv:
+    """`num_envs` environments of `task_name` stepped together; see `FlockVectorEnv`."""
+    return FlockVectorEnv(task_name, num_envs, task_kwargs, environment_kwargs, threads)
+
+
+__all__ = ["FlockVectorEnv", "VectorTimeStep", "load_vector"]

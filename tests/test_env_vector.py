@@ -1,0 +1,59 @@
+"""The vector environment: environment b equals the single environment of seed s + b."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import flock_mj
+
+
+def _actions(rng: np.random.Generator, b: int, k: int) -> np.ndarray:
+    return np.stack([rng.uniform(-0.4, 0.4, (b, k)), rng.uniform(-0.5, 0.7, (b, k))], axis=-1)
+
+
+@pytest.mark.parametrize(("num_envs", "num_uavs", "task", "extra"), [
+    (3, 3, "navigate", {}), (2, 7, "navigate", {"protocol": "II", "num_neighbours": 4}),
+    (4, 2, "navigate_open", {})])
+def test_each_environment_equals_the_single_one(num_envs, num_uavs, task, extra) -> None:
+    kwargs = {"num_uavs": num_uavs, **extra}
+    env_kwargs = {"time_limit": 60}
+    venv = flock_mj.load_vector(task, num_envs, {**kwargs, "random": 5}, env_kwargs)
+    singles = [flock_mj.load(task, {**kwargs, "random": 5 + b}, env_kwargs)
+               for b in range(num_envs)]
+    vts = venv.reset()
+    sts = [e.reset() for e in singles]
+    rng = np.random.default_rng(0)
+    firsts = 0
+    for step in range(200):
+        for b, ts in enumerate(sts):
+            assert vts.step_type[b] == ts.step_type, (step, b)
+            for key, value in ts.observation.items():
+                np.testing.assert_array_equal(vts.observation[key][b], value, f"{key} {b}")
+            if not ts.first():
+                np.testing.assert_array_equal(vts.reward[b], ts.reward)
+                assert vts.discount[b] == ts.discount
+        actions = _actions(rng, num_envs, num_uavs)
+        vts = venv.step(actions)
+        sts = [e.step(actions[b]) for b, e in enumerate(singles)]
+        firsts += int(vts.first().sum())
+    assert firsts >= num_envs  # every environment went through at least one episode end
+    for b, outcome in enumerate(venv.outcomes()):
+        np.testing.assert_array_equal(outcome.finish_step, singles[b].task.outcome().finish_step)
+    venv.close()
+
+
+def test_bad_input_names_the_value() -> None:
+    with pytest.raises(ValueError, match="num_envs = 0; allowed"):
+        flock_mj.load_vector("navigate", 0)
+    with pytest.raises(ValueError, match="random = 1.5; allowed"):
+        flock_mj.load_vector("navigate", 2, {"random": 1.5})
+    venv = flock_mj.load_vector("navigate", 3, {"num_uavs": 2, "random": 1})
+    venv.reset()
+    with pytest.raises(flock_mj.ActionError, match=r"shape \(3, 2\); allowed: a \(3, 2, 2\)"):
+        venv.step(np.zeros((3, 2)))
+    bad = np.zeros((3, 2, 2))
+    bad[1, 0, 1] = np.nan
+    with pytest.raises(flock_mj.ActionError, match=r"environments \[1\]"):
+        venv.step(bad)
+    venv.close()
