@@ -1,10 +1,13 @@
-"""Benchmarks env.step against MuJoCo's bare sensing call, and reset, for several flock sizes.
+"""Benchmarks env.step and the vector env against MuJoCo's bare sensing call, and reset.
 
     python scripts/benchmark_env.py [--uavs 3 7 20 50] [--steps 2000] [--policy greedy]
+        [--num-envs 64]
 
 For each K it loads the default "navigate" city and times, interleaved in rounds: `env.step`
 (actions computed outside the timed call; resets at episode ends are not timed), and
 `mj_kinematics + mj_sensorPos` on the same compiled model, the MuJoCo work a step cannot avoid.
+Then `load_vector` with `--num-envs` environments on two sensing threads, random actions, resets
+included (an environment whose episode ended restarts inside the timed step).
 """
 
 from __future__ import annotations
@@ -82,6 +85,25 @@ def benchmark(num_uavs: int, steps: int, rounds: int, policy_name: str, seed: in
     }
 
 
+def benchmark_vector(num_uavs: int, num_envs: int, steps: int, seed: int) -> float:
+    """Thousand UAV-steps/s of the vector environment, random actions, resets included."""
+    venv = flock_mj.load_vector("navigate", num_envs, {"random": seed, "num_uavs": num_uavs})
+    uav = venv.config.uav
+    rng = np.random.default_rng(seed)
+    scale = np.array([uav.max_steer, uav.max_throttle])
+    actions = rng.uniform(-1.0, 1.0, (64, num_envs, num_uavs, 2)) * scale
+    venv.reset()
+    for i in range(20):  # warm-up: numba, threads
+        venv.step(actions[i % 64])
+    n = max(steps * 4 // num_envs, 20)
+    t0 = time.perf_counter()
+    for i in range(n):
+        venv.step(actions[i % 64])
+    elapsed = time.perf_counter() - t0
+    venv.close()
+    return num_uavs * num_envs * n / elapsed / 1e3
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--uavs", type=int, nargs="+", default=[3, 7, 20, 50])
@@ -89,18 +111,21 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=10, help="interleaving rounds per K")
     parser.add_argument("--policy", choices=["greedy", "random"], default="greedy")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--num-envs", type=int, default=64, help="vector environments")
     args = parser.parse_args()
     print(f"navigate city, {args.steps} timed steps per K, policy={args.policy}; kUps: thousand "
           "UAV-steps/s; tall N: buildings the rays test (last city)")
     header = (f"{'K':>4} {'tall N':>7} {'env.step µs':>12} {'sensing µs':>11} "
-              f"{'env.step kUps':>14} {'sensing kUps':>13} {'step/sense':>11} {'reset ms':>9}")
+              f"{'env.step kUps':>14} {'sensing kUps':>13} {'step/sense':>11} {'reset ms':>9} "
+              f"{'vector kUps':>12}")
     print(header)
     print("-" * len(header))
     for k in args.uavs:
         r = benchmark(k, args.steps, args.rounds, args.policy, args.seed)
         print(f"{r['K']:>4} {r['buildings_in_rays']:>7} {r['step_us']:>12.1f} "
               f"{r['sense_us']:>11.1f} {r['step_kups']:>14.1f} {r['sense_kups']:>13.1f} "
-              f"{r['ratio']:>11.2f} {r['reset_ms']:>9.1f}")
+              f"{r['ratio']:>11.2f} {r['reset_ms']:>9.1f} "
+              f"{benchmark_vector(k, args.num_envs, args.steps, args.seed):>12.1f}")
 
 
 if __name__ == "__main__":
