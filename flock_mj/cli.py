@@ -38,7 +38,9 @@ def add_config_flags(parser: argparse.ArgumentParser, cls: type) -> None:
                                   "help": f"default {default!r}"}
         origin = typing.get_origin(hint)
         if origin is tuple:
-            kwargs.update(nargs=len(typing.get_args(hint)), type=typing.get_args(hint)[0])
+            args = typing.get_args(hint)
+            variable = len(args) == 2 and args[1] is Ellipsis
+            kwargs.update(nargs="*" if variable else len(args), type=args[0])
         elif hint is bool:
             kwargs["type"] = _bool
         elif hint in (int, float, str):

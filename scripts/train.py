@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 
+from flock_mj.agent.presets import PRESETS, merged, preset
 from flock_mj.agent.training import TrainConfig, train, train_config
 from flock_mj.cli import add_config_flags, config_values
 
@@ -14,11 +15,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--resume", action="store_true",
                         help="continue run_dir/checkpoint.pt exactly where it stopped")
+    parser.add_argument("--preset", default=None, choices=sorted(PRESETS),
+                        help="start from a named configuration (flags refine it)")
     parser.add_argument("--export", default=None,
                         help="also write the final actor as a policy file here")
     add_config_flags(parser, TrainConfig)
     args = parser.parse_args()
-    trainer = train(train_config(config_values(args)), resume=args.resume)
+    values = merged(preset(args.preset), config_values(args))
+    trainer = train(train_config(values), resume=args.resume)
     if args.export:
         trainer.export_policy(args.export)
         print(f"policy written to {args.export}")

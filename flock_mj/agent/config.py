@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import dataclasses
 
-from flock_mj.config import check_int, check_range
+from flock_mj.config import check_choice, check_int, check_range
+
+ARCHITECTURES = ("mlp", "deepsets")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +42,11 @@ class DDPGConfig:
     """Adam's defaults (Kingma & Ba 2015), as in DDPG."""
     adam_eps: float = 1e-8
     """Adam's default epsilon."""
+    architecture: str = "mlp"
+    """"mlp": the paper's networks on the 17-number state; "deepsets": the large-flock actor and
+    critic of `flock_mj.agent.swarm` over the state and the k-nearest neighbourhood."""
+    embed_size: int = 64
+    """Width of the deep-sets neighbour encoder (architecture "deepsets")."""
 
     def __post_init__(self) -> None:
         name = "DDPGConfig"
@@ -61,3 +68,5 @@ class DDPGConfig:
         for i, beta in enumerate(self.adam_betas):
             check_range(name, f"adam_betas[{i}]", beta, 0.0, 1.0, high_open=True)
         check_range(name, "adam_eps", self.adam_eps, 0.0, low_open=True)
+        check_choice(name, "architecture", self.architecture, ARCHITECTURES)
+        check_int(name, "embed_size", self.embed_size, 1)

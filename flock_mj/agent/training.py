@@ -12,13 +12,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from flock_mj.agent import checkpoint
+from flock_mj.agent import checkpoint, swarm
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG
 from flock_mj.agent.replay import ReplayBuffer
 from flock_mj.config import changed_fields, check_choice, check_int, from_mapping, to_dict
 from flock_mj.env import rewards, suite
-from flock_mj.env.task import STATE_SIZE, TaskConfig
+from flock_mj.env.task import TaskConfig
 from flock_mj.errors import CheckpointError, FlockError
 
 
@@ -48,6 +48,9 @@ class TrainConfig:
     """Show a tqdm progress bar."""
     tensorboard: bool = True
     """Also log to TensorBoard under run_dir/tb."""
+    flock_sizes: tuple[int, ...] = ()
+    """Train across flock sizes: each episode's K is drawn uniformly from these (the noise
+    generator draws it); empty: every episode uses task.num_uavs."""
 
     def __post_init__(self) -> None:
         check_int("TrainConfig", "episodes", self.episodes, 1)
@@ -56,13 +59,15 @@ class TrainConfig:
         check_int("TrainConfig", "seed", self.seed, 0, 999_999)
         check_int("TrainConfig", "threads", self.threads, 1)
         check_int("TrainConfig", "checkpoint_every", self.checkpoint_every, 1)
+        for i, k in enumerate(self.flock_sizes):
+            check_int("TrainConfig", f"flock_sizes[{i}]", k, 1)
 
 
 class TrainingDivergedError(FlockError):
     """A loss became NaN or infinite; nothing from the bad episode was written."""
 
 
-LOG_FIELDS = ("episode", "steps", "total_steps", "updates", "return", "success", "arrived",
+LOG_FIELDS = ("episode", "num_uavs", "steps", "total_steps", "updates", "return", "success", "arrived",
               "crash_rate", "collision_rate", "critic_loss", "actor_loss", "mean_q",
               *(f"term_{t}" for t in rewards.TERMS), "wall_s", "updates_per_s")
 
@@ -76,12 +81,24 @@ class Trainer:
         self.ckpt_path = self.run_dir / "checkpoint.pt"
         torch.set_num_threads(config.threads)
         torch.set_flush_denormal(True)  # subnormal Adam state slows updates (MUJOCO-FACTS)
-        task_kwargs = {**changed_fields(config.task, TaskConfig()), "random": config.seed}
-        self.env = suite.load(config.task_name, task_kwargs, {"time_limit": config.time_limit})
+        task_kwargs = changed_fields(config.task, TaskConfig())
+        # One environment per flock size, all drawing their cities from one random state.
+        self.city_random = np.random.RandomState(config.seed)
+        sizes = config.flock_sizes or (config.task.num_uavs,)
+        self.envs = {k: suite.load(config.task_name,
+                                   {**task_kwargs, "num_uavs": k, "random": self.city_random},
+                                   {"time_limit": config.time_limit}) for k in sizes}
+        self.env = self.envs[sizes[0]]
         self.task_config = self.env.task.config
         """The resolved task: what the policy is trained on and is evaluated with."""
-        self.agent = FlockingDDPG(config.agent, STATE_SIZE, 2, seed=config.seed)
-        self.replay = ReplayBuffer(config.agent.replay_size, STATE_SIZE, 2)
+        self._neighbours = self.task_config.num_neighbours
+        width = swarm.input_size(self.task_config.state_size, self._neighbours)
+        self.agent: FlockingDDPG | swarm.SwarmDDPG = (
+            swarm.SwarmDDPG(config.agent, self.task_config.state_size, self._neighbours,
+                            seed=config.seed)
+            if config.agent.architecture == "deepsets"
+            else FlockingDDPG(config.agent, width, 2, seed=config.seed))
+        self.replay = ReplayBuffer(config.agent.replay_size, width, 2)
         self.rng = np.random.default_rng(config.seed)
         self.episode = 0
         self.total_steps = 0
@@ -97,14 +114,17 @@ class Trainer:
     def run_episode(self) -> dict[str, float]:
         """One training episode; returns its log row."""
         cfg = self.config.agent
-        env, agent, replay = self.env, self.agent, self.replay
+        sizes = self.config.flock_sizes
+        k = int(sizes[self.rng.integers(len(sizes))]) if len(sizes) > 1 else \
+            self.env.task.config.num_uavs
+        env, agent, replay = self.envs[k], self.agent, self.replay
         ts = env.reset()
-        k = self.config.task.num_uavs
         total = np.zeros(k)
         terms = np.zeros(len(rewards.TERMS))
         sums = torch.zeros(3)
         updates, steps = 0, 0
-        state, active = ts.observation["state"], ts.observation["active"] > 0.5
+        state = swarm.agent_input(ts.observation, self._neighbours)
+        active = ts.observation["active"] > 0.5
         while not ts.last():
             noise = self.rng.normal(0.0, self._noise_std, size=(k, 2))
             mu = agent.act(state)
@@ -115,7 +135,8 @@ class Trainer:
                     f"the last good checkpoint {self.ckpt_path} was left untouched")
             action = np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
             ts = env.step(action * self._scale)
-            next_state, next_active = ts.observation["state"], ts.observation["active"] > 0.5
+            next_state = swarm.agent_input(ts.observation, self._neighbours)
+            next_active = ts.observation["active"] > 0.5
             # Only UAVs flying before the step store a transition; arriving or crashing ends a
             # UAV's episode (not_done = 0); the time limit is a truncation (bootstrapped).
             replay.add(state[active], action[active], ts.reward[active], next_state[active],
@@ -139,7 +160,8 @@ class Trainer:
         self.updates += updates
         self.episode += 1
         row: dict[str, float] = {
-            "episode": self.episode, "steps": steps, "total_steps": self.total_steps,
+            "episode": self.episode, "num_uavs": k, "steps": steps,
+            "total_steps": self.total_steps,
             "updates": self.updates, "return": float(total.mean()),
             "success": float(outcome.success), "arrived": float(outcome.arrived.mean()),
             "crash_rate": float(outcome.crashed.mean()),
@@ -158,7 +180,7 @@ class Trainer:
             "agent": self.agent.state_dict(),
             "replay": self.replay.state_dict(),
             "rng": checkpoint.rng_to_json(self.rng),
-            "env_random": checkpoint.rng_to_json(self.env.task.random),
+            "env_random": checkpoint.rng_to_json(self.city_random),
             "episode": self.episode, "total_steps": self.total_steps, "updates": self.updates,
             "wall_s": self.wall_s,
         }
@@ -182,7 +204,7 @@ class Trainer:
             self.agent.load_state_dict(obj["agent"])
             self.replay.load_state_dict(obj["replay"])
             checkpoint.rng_from_json(self.rng, obj["rng"])
-            checkpoint.rng_from_json(self.env.task.random, obj["env_random"])
+            checkpoint.rng_from_json(self.city_random, obj["env_random"])
         except (KeyError, AssertionError, RuntimeError, ValueError, TypeError) as e:
             raise CheckpointError(f"checkpoint {self.ckpt_path} is incomplete or from another "
                                   f"architecture: {type(e).__name__}: {e}") from e

@@ -1,0 +1,48 @@
+"""Named training configurations: `scripts/train.py --preset swarm` (flags refine a preset)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+SWARM_REWARD: dict[str, Any] = {"mutual_shape": "peaked", "mutual_amplitude": 1.0,
+                                "arrival_reward": 100.0, "crash_reward": -100.0}
+"""The large-flock reward: eq. (3) pays at most 2 x 1 per step (two Protocol I slots) against
+the step penalty of 3, so every step spent in formation still costs at least 1 and arriving
+always beats loitering, whatever the flock size (eq. (3) never sees more than two neighbours).
+The shipped Protocol I reward pays up to 6, so hovering for 500 steps out-earns arriving."""
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "swarm": {
+        "episodes": 1500,
+        "flock_sizes": (3, 5, 7, 10, 20, 50),
+        "task": {"protocol": "I", "num_neighbours": 6, "neighbour_radius": 100.0,
+                 "reward": SWARM_REWARD},
+        "agent": {"architecture": "deepsets", "hidden": (256, 256), "embed_size": 64,
+                  "replay_size": 200_000, "learning_starts": 5_000},
+    },
+}
+"""Preset name -> nested TrainConfig values."""
+
+
+def preset(name: str | None) -> dict[str, Any]:
+    """The values of preset `name` ({} for None).
+
+    Raises:
+        ConfigError: unknown name (the message lists the presets).
+    """
+    from flock_mj.errors import ConfigError
+
+    if name is None:
+        return {}
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; allowed: {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+def merged(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """`override` on top of `base`, nested mappings merged key by key."""
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = merged(out[key], value) if isinstance(value, dict) and isinstance(
+            out.get(key), dict) else value
+    return out

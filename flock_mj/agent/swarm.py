@@ -1,0 +1,169 @@
+"""The large-flock learner: a permutation-invariant (deep sets) actor and critic over each UAV's
+own state and its k nearest neighbours, trained by the same Flocking-DDPG update.
+
+Input layout of one UAV (`agent_input`): the paper's state (S), then k neighbour slots of
+`kernels.NEIGHBOUR_FEATURES` (5 each), then the k slot masks. Each filled slot goes through
+one shared encoder; the masked mean of the encodings (Zaheer et al. 2017; as in Hüttenrauch et
+al. 2019) joins the own state, so neither the order nor the number of neighbours matters.
+torch.nn with autograd: the flat hand-written networks of `networks.py` serve the paper's MLP.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from flock_mj.agent.config import DDPGConfig
+from flock_mj.agent.ddpg import UpdateInfo
+from flock_mj.agent.replay import Batch
+
+NEIGHBOUR_SIZE = 5
+"""Features per neighbour slot (`flock_mj.env.kernels.NEIGHBOUR_FEATURES`)."""
+
+
+def agent_input(observation: dict[str, np.ndarray], num_neighbours: int) -> np.ndarray:
+    """(K, S + 6k) float32: state, flattened neighbour slots and masks (k = 0: the state)."""
+    state = np.asarray(observation["state"], np.float32)
+    if num_neighbours == 0:
+        return state
+    k = state.shape[0]
+    return np.concatenate([state, observation["neighbours"].reshape(k, -1),
+                           observation["neighbour_mask"]], axis=1, dtype=np.float32)
+
+
+def input_size(state_size: int, num_neighbours: int) -> int:
+    return state_size + num_neighbours * (NEIGHBOUR_SIZE + 1)
+
+
+class SetEncoder(nn.Module):
+    """(N, S + 6k) inputs -> (N, S + E): own state joined with the masked mean embedding."""
+
+    def __init__(self, state_size: int, num_neighbours: int, embed: int):
+        super().__init__()
+        self.state_size, self.k = state_size, num_neighbours
+        self.phi = nn.Sequential(nn.Linear(NEIGHBOUR_SIZE, embed), nn.ReLU(),
+                                 nn.Linear(embed, embed), nn.ReLU())
+        self.out_size = state_size + embed
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        s, k = self.state_size, self.k
+        own = x[:, :s]
+        slots = x[:, s:s + k * NEIGHBOUR_SIZE].reshape(-1, k, NEIGHBOUR_SIZE)
+        mask = x[:, s + k * NEIGHBOUR_SIZE:].unsqueeze(-1)
+        pooled = (self.phi(slots) * mask).sum(1) / mask.sum(1).clamp(min=1.0)
+        return torch.cat([own, pooled], dim=1)
+
+
+class SwarmActor(nn.Module):
+    def __init__(self, state_size: int, num_neighbours: int, config: DDPGConfig,
+                 action_size: int = 2):
+        super().__init__()
+        self.encoder = SetEncoder(state_size, num_neighbours, config.embed_size)
+        h1, h2 = config.hidden
+        self.head = nn.Sequential(nn.Linear(self.encoder.out_size, h1), nn.ReLU(),
+                                  nn.Linear(h1, h2), nn.ReLU(), nn.Linear(h2, action_size),
+                                  nn.Tanh())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.encoder(x))
+
+
+class SwarmCritic(nn.Module):
+    def __init__(self, state_size: int, num_neighbours: int, config: DDPGConfig,
+                 action_size: int = 2):
+        super().__init__()
+        self.encoder = SetEncoder(state_size, num_neighbours, config.embed_size)
+        h1, h2 = config.hidden
+        self.head = nn.Sequential(nn.Linear(self.encoder.out_size + action_size, h1), nn.ReLU(),
+                                  nn.Linear(h1, h2), nn.ReLU(), nn.Linear(h2, 1))
+
+    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self.head(torch.cat([self.encoder(x), a], dim=1)).squeeze(1)
+
+
+@torch.no_grad()
+def _initialise(net: nn.Module, final: float, gen: torch.Generator) -> None:
+    """DDPG's initialisation (§7): U(+-1/sqrt(fan_in)), the output layer U(+-final)."""
+    layers = [m for m in net.modules() if isinstance(m, nn.Linear)]
+    for i, layer in enumerate(layers):
+        bound = final if i == len(layers) - 1 else layer.in_features ** -0.5
+        layer.weight.uniform_(-bound, bound, generator=gen)
+        layer.bias.uniform_(-bound, bound, generator=gen)
+
+
+class SwarmDDPG:
+    """Flocking-DDPG with the deep-sets networks: the interface of `FlockingDDPG`."""
+
+    def __init__(self, config: DDPGConfig, state_size: int, num_neighbours: int,
+                 action_size: int = 2, seed: int = 0):
+        self.config = config
+        self.actor_net = SwarmActor(state_size, num_neighbours, config, action_size)
+        self.critic_net = SwarmCritic(state_size, num_neighbours, config, action_size)
+        gen = torch.Generator().manual_seed(seed)  # a local generator: no global torch state
+        for net in (self.actor_net, self.critic_net):
+            _initialise(net, config.final_init, gen)
+        self.actor_target = _frozen_copy(self.actor_net)
+        self.critic_target = _frozen_copy(self.critic_net)
+        self.actor_opt = torch.optim.Adam(self.actor_net.parameters(), config.actor_lr,
+                                          betas=config.adam_betas, eps=config.adam_eps,
+                                          foreach=True)
+        self.critic_opt = torch.optim.Adam(self.critic_net.parameters(), config.critic_lr,
+                                           betas=config.adam_betas, eps=config.adam_eps,
+                                           weight_decay=config.critic_weight_decay,
+                                           foreach=True)
+
+    @property
+    def actor(self) -> torch.Tensor:
+        """The actor's parameters as one flat vector (what a policy checkpoint stores)."""
+        return nn.utils.parameters_to_vector(self.actor_net.parameters()).detach()
+
+    @torch.no_grad()
+    def act(self, x: np.ndarray) -> np.ndarray:
+        """Deterministic actions in [-1, 1]: (K, D) float32 -> (K, A)."""
+        return self.actor_net(torch.from_numpy(x)).numpy()
+
+    def update(self, batch: Batch) -> UpdateInfo:
+        """One gradient step of critic and actor, then the soft target updates (Table 1)."""
+        s, a, r, s2, not_done = batch
+        with torch.no_grad():
+            y = r + self.config.gamma * not_done * self.critic_target(s2, self.actor_target(s2))
+        q = self.critic_net(s, a)
+        critic_loss = (q - y).square().mean()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        q_pi = self.critic_net(s, self.actor_net(s))
+        actor_loss = -q_pi.mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward(inputs=list(self.actor_net.parameters()))
+        self.critic_opt.step()
+        self.actor_opt.step()
+        with torch.no_grad():
+            for net, target in ((self.actor_net, self.actor_target),
+                                (self.critic_net, self.critic_target)):
+                for t, p in zip(target.parameters(), net.parameters(), strict=True):
+                    t.lerp_(p, self.config.tau)
+        return UpdateInfo(critic_loss.detach(), actor_loss.detach(), q.detach().mean())
+
+    def state_dict(self) -> dict[str, object]:
+        return {"actor_net": self.actor_net.state_dict(), "critic_net": self.critic_net.state_dict(),
+                "actor_target": self.actor_target.state_dict(),
+                "critic_target": self.critic_target.state_dict(),
+                "actor_opt": self.actor_opt.state_dict(),
+                "critic_opt": self.critic_opt.state_dict()}
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        for name in ("actor_net", "critic_net", "actor_target", "critic_target", "actor_opt",
+                     "critic_opt"):
+            value = state[name]
+            assert isinstance(value, dict)
+            getattr(self, name).load_state_dict(value)
+
+
+def _frozen_copy(net: nn.Module) -> nn.Module:
+    import copy
+
+    target = copy.deepcopy(net)
+    for p in target.parameters():
+        p.requires_grad_(False)
+    return target
