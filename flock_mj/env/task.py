@@ -66,6 +66,8 @@ class TaskConfig:
         check_int("TaskConfig", "num_neighbours", self.num_neighbours, 0, 64)
         for attr in ("arrival_radius", "target_scale", "neighbour_scale", "neighbour_radius"):
             check_range("TaskConfig", attr, getattr(self, attr), 0.0, low_open=True)
+        check_range("TaskConfig", "world.initial_speed", self.world.initial_speed, 0.0,
+                    self.uav.max_speed)
 
     @property
     def state_size(self) -> int:
