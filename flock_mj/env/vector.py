@@ -154,6 +154,21 @@ class FlockVectorEnv:
         """The single environment's observation specs; observations carry a leading (B,)."""
         return self.envs[0].observation_spec()
 
+    def restart(self, index: int, seed: int | None = None) -> None:
+        """Starts environment `index`'s next episode now (with the cities of `seed`, as
+        `load(..., {"random": seed})` would draw them, if given); `observation()` shows it."""
+        if seed is not None:
+            self.envs[index].task.random.seed(seed)
+        self._reset_one(index)
+
+    def observation(self) -> dict[str, np.ndarray]:
+        """Every environment's current observation, (B, ...) arrays."""
+        return self._observation()
+
+    def reward_term_totals(self) -> np.ndarray:
+        """(B, 6) each reward term of the last step summed over each flock's UAVs."""
+        return self._buf.terms.sum(axis=2)
+
     def outcomes(self) -> list[Any]:
         """Each environment's `Navigate.outcome()` so far in its episode."""
         return [env.task.outcome() for env in self.envs]

@@ -1,0 +1,110 @@
+"""Evaluation through the vector environment: many episodes at once, one policy call per step
+over every flock, with results identical, episode for episode, to `rollout.run_episode`."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import dm_env
+import numpy as np
+
+from flock_mj.env.vector import FlockVectorEnv
+from flock_mj.evaluation.rollout import EpisodeMeter, EpisodeResult, Policy
+
+BatchPolicy = Callable[[Mapping[str, np.ndarray]], np.ndarray]
+"""policy(batched observation (B, K, ...)) -> (B, K, 2) actions."""
+
+
+def batched(policy: Policy) -> BatchPolicy:
+    """A batch policy from a per-flock one: learned actors take every UAV of every flock in one
+    call (their rows are independent); scripted controllers, which read flock-wide keys such as
+    the target, are called flock by flock."""
+    batch_call = getattr(policy, "normalised", None)
+    if batch_call is not None and hasattr(policy, "task_kwargs"):
+        def learned(obs: Mapping[str, np.ndarray]) -> np.ndarray:
+            b, k = obs["state"].shape[:2]
+            flat = {key: value.reshape(b * k, *value.shape[2:]) for key, value in obs.items()
+                    if key in ("state", "neighbours", "neighbour_mask")}
+            return np.asarray(policy(flat)).reshape(b, k, 2)
+        return learned
+
+    def scripted(obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        b = obs["state"].shape[0]
+        return np.stack([policy({key: value[i] for key, value in obs.items()})
+                         for i in range(b)])
+    return scripted
+
+
+def run_episodes(policy: Policy, task_name: str, task: Mapping[str, Any], seeds: Sequence[int],
+                 num_envs: int = 32, threads: int = 1, fresh: Callable[[], Policy] | None = None
+                 ) -> list[EpisodeResult]:
+    """One episode per seed, each in the city `load(task_name, {**task, "random": seed})` draws.
+
+    Args:
+        policy: any policy; see `batched` for how it is called.
+        seeds: city seeds; results come back in this order.
+        num_envs: flocks stepped together.
+        threads: sensing threads of the vector environment.
+        fresh: makes a fresh policy per episode for stateful scripted ones (the random
+            controller); then each flock calls its own copy.
+    """
+    seeds = [int(s) for s in seeds]
+    n = max(1, min(num_envs, len(seeds)))
+    venv = FlockVectorEnv(task_name, n, {**task, "random": seeds[0] if seeds else 0},
+                          threads=threads)
+    config = venv.config
+    meters: list[EpisodeMeter | None] = [None] * n
+    owners = [-1] * n
+    policies: list[Policy] = [policy] * n
+    results: dict[int, EpisodeResult] = {}
+    queue = list(enumerate(seeds))
+
+    def start(b: int) -> None:
+        if not queue:
+            meters[b] = None
+            return
+        owners[b], seed = queue.pop(0)
+        venv.restart(b, seed)
+        meters[b] = EpisodeMeter(config.num_uavs, config.reward.too_far)
+        if fresh is not None:
+            policies[b] = fresh()
+
+    for b in range(n):
+        start(b)
+    obs = venv.observation()
+    for b in range(n):
+        if meters[b] is not None:
+            meters[b].observe({key: value[b] for key, value in obs.items()})
+    act = batched(policy) if fresh is None else _per_flock(policies)
+    try:
+        while any(m is not None for m in meters):
+            ts = venv.step(act(obs))
+            obs, totals = ts.observation, venv.reward_term_totals()
+            restarted = False
+            for b, meter in enumerate(meters):
+                if meter is None:
+                    continue
+                meter.step({key: value[b] for key, value in obs.items()}, ts.reward[b],
+                           totals[b])
+                if ts.step_type[b] == dm_env.StepType.LAST:
+                    env = venv.envs[b]
+                    results[owners[b]] = meter.result(env.task.outcome(), env.task.step_count,
+                                                      seeds[owners[b]])
+                    start(b)
+                    restarted = True
+            if restarted:
+                obs = venv.observation()
+                for b, meter in enumerate(meters):
+                    if meter is not None and venv.envs[b].task.step_count == 0:
+                        meter.observe({key: value[b] for key, value in obs.items()})
+    finally:
+        venv.close()
+    return [results[i] for i in range(len(seeds))]
+
+
+def _per_flock(policies: list[Policy]) -> BatchPolicy:
+    def call(obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        return np.stack([p({key: value[i] for key, value in obs.items()})
+                         for i, p in enumerate(policies)])
+    return call
