@@ -91,8 +91,8 @@ class RewardParams(NamedTuple):
 
 def pack(cfg: RewardConfig) -> RewardParams:
     """The config as the record the compiled kernels read."""
-    values = {f.name: float(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)
-              if f.name in RewardParams._fields}
+    names = set(RewardParams.__annotations__) - {"peaked"}
+    values = {name: float(getattr(cfg, name)) for name in names}
     return RewardParams(peaked=cfg.mutual_shape == "peaked", **values)
 
 

@@ -48,7 +48,7 @@ class FlockEnvironment(control.Environment):
         ts = super().step(action)
         if not ts.last() and self._task.step_count >= self._limit:
             self._truncated = True
-            ts = ts._replace(step_type=dm_env.StepType.LAST)
+            ts = dm_env.TimeStep(dm_env.StepType.LAST, ts.reward, ts.discount, ts.observation)
         return ts
 
     def reward_spec(self) -> specs.Array:

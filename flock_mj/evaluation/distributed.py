@@ -1,0 +1,302 @@
+"""Ray runner (extra `flock_mj[ray]`): evaluation chunks, study cells and training runs as tasks.
+
+Ray is imported lazily, only here, so the package works without it. Every task is one CPU and
+single-threaded; a task whose worker dies is resubmitted (`RayConfig.max_retries`). The work
+itself is the local path's (`runner.run_chunk`, `runner.summarise`, `training.train`), so the
+same seeds give the same cells, bit for bit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import socket
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
+from flock_mj.config import check_int
+from flock_mj.errors import FlockError
+from flock_mj.evaluation import runner
+from flock_mj.evaluation.runner import EVAL_SEED_START, Cell, Job
+from flock_mj.evaluation.study import cell_path, write_outputs
+
+if TYPE_CHECKING:
+    from flock_mj.agent.training import TrainConfig
+
+RAY_MISSING = "Ray is not installed; install the extra: pip install 'flock_mj[ray]'"
+
+
+class ClusterError(FlockError):
+    """Ray is missing, or the cluster address cannot be reached."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RayConfig:
+    """Where and how Ray tasks run."""
+
+    address: str | None = None
+    """Cluster to join: "host:port" (the head's GCS port, 6379 by default), "ray://host:port"
+    (Ray Client) or "auto". None: RAY_ADDRESS if set, else start a local cluster."""
+    num_cpus: int | None = None
+    """CPUs of a local cluster that this process starts (None: all); unused when joining."""
+    max_retries: int = 3
+    """Times a task whose worker died is resubmitted (Python exceptions are not retried)."""
+    progress: bool = True
+    """Show a tqdm bar counting finished tasks."""
+
+    def __post_init__(self) -> None:
+        if self.num_cpus is not None:
+            check_int("RayConfig", "num_cpus", self.num_cpus, 1)
+        check_int("RayConfig", "max_retries", self.max_retries, 0)
+
+
+def require_ray() -> ModuleType:
+    """The `ray` module, or ClusterError naming the extra to install."""
+    try:
+        import ray
+    except ImportError as e:
+        raise ClusterError(RAY_MISSING) from e
+    return ray
+
+
+def check_address(address: str, timeout_s: float = 5.0) -> None:
+    """Raises ClusterError unless something listens at `address` ("host:port" or "ray://...").
+
+    `ray.init` retries an unreachable address for minutes; this answers in `timeout_s`.
+    """
+    if address in ("auto", "local"):
+        return
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ClusterError(f"bad Ray address {address!r}: expected host:port, ray://host:port "
+                           "or auto, with a port in 1..65535")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise ClusterError(f"cannot reach the Ray cluster at {address!r} ({e}); start one with "
+                           "`ray start --head` or leave out --address for a local one") from e
+
+
+def connect(config: RayConfig) -> bool:
+    """Joins or starts a cluster unless Ray is already initialised; True if this call did.
+
+    Raises:
+        ClusterError: Ray is not installed, or the address (or RAY_ADDRESS) is unreachable.
+    """
+    ray = require_ray()
+    address = config.address or os.environ.get("RAY_ADDRESS") or None
+    if address is not None:
+        check_address(address)
+    if ray.is_initialized():
+        return False
+    try:
+        ray.init(address=address, include_dashboard=False, logging_level="WARNING",
+                 num_cpus=config.num_cpus if address in (None, "local") else None)
+    except ConnectionError as e:
+        raise ClusterError(f"cannot join the Ray cluster at {address!r}: {e}") from e
+    return True
+
+
+@contextmanager
+def cluster(config: RayConfig) -> Iterator[None]:
+    """Connects for the duration of the block; shuts down only what it started itself."""
+    started = connect(config)
+    try:
+        yield
+    finally:
+        if started:
+            require_ray().shutdown()
+
+
+def imap_unordered(fn: Callable[[Any], Any], jobs: Sequence[Any], config: RayConfig,
+                   label: str = "tasks") -> Iterator[tuple[int, Any]]:
+    """Runs `fn(job)` as one Ray task per job; yields (job index, result) as tasks finish.
+
+    The bar counts finished tasks. If the caller stops early or a task raises, the tasks still
+    queued are cancelled.
+    """
+    from tqdm import tqdm
+
+    ray = require_ray()
+    connect(config)  # a no-op when already connected
+    remote = ray.remote(num_cpus=1, max_retries=config.max_retries)(fn)
+    refs = [remote.remote(job) for job in jobs]
+    index = {ref: i for i, ref in enumerate(refs)}
+    pending = list(refs)
+    bar = tqdm(total=len(refs), desc=label, unit="task", disable=not config.progress)
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                result = ray.get(ref)
+                bar.update(1)
+                yield index[ref], result
+    finally:
+        bar.close()
+        for ref in pending:
+            ray.cancel(ref)
+
+
+def ray_map(fn: Callable[[Any], Any], jobs: Sequence[Any], config: RayConfig,
+            label: str = "tasks") -> list[Any]:
+    """`[fn(job) for job in jobs]`, computed as Ray tasks."""
+    out: list[Any] = [None] * len(jobs)
+    for i, result in imap_unordered(fn, jobs, config, label):
+        out[i] = result
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+def chunk_task(job: Job) -> list[dict[str, Any]]:
+    """`runner.run_chunk` in a worker, with BLAS and torch held to one thread (one task per CPU).
+    """
+    runner.single_thread()
+    return runner.run_chunk(job)
+
+
+def chunk_jobs(policy: str, sizes: Sequence[int], protocols: Sequence[str] | None,
+               episodes: int, task_name: str, seed_start: int, chunk: int
+               ) -> list[tuple[tuple[int, str], Job]]:
+    """The chunks of `runner.evaluate`, in its order, each with its (K, protocol) cell."""
+    check_int("evaluate", "episodes", episodes, 1)
+    check_int("evaluate", "chunk", chunk, 1)
+    base = runner.policy_task(policy)
+    protocols = list(protocols) if protocols is not None else [base.get("protocol", "I")]
+    seeds = list(range(seed_start, seed_start + episodes))
+    out = []
+    for k in sizes:
+        for protocol in protocols:
+            task = {**base, "num_uavs": k, "protocol": protocol}
+            out += [((k, protocol), (policy, task_name, task, seeds[i:i + chunk]))
+                    for i in range(0, episodes, chunk)]
+    return out
+
+
+def _cells(jobs: list[tuple[tuple[str, int, str], Job]], config: RayConfig, label: str,
+           done: Callable[[Cell, float], None] | None = None) -> dict[tuple[str, int, str], Cell]:
+    """Runs the chunks; each cell is summarised (rows in seed order) as soon as it is complete.
+    """
+    pending = Counter(key for key, _ in jobs)
+    parts: dict[tuple[str, int, str], list[tuple[int, list[dict[str, Any]]]]] = {
+        key: [] for key in pending}
+    cells = {}
+    start = time.perf_counter()
+    for i, rows in imap_unordered(chunk_task, [job for _, job in jobs], config, label):
+        key = jobs[i][0]
+        parts[key].append((i, rows))
+        pending[key] -= 1
+        if pending[key] == 0:
+            ordered = [row for _, chunk in sorted(parts.pop(key), key=lambda p: p[0])
+                       for row in chunk]
+            cells[key] = runner.summarise(key[0], key[2], ordered)
+            if done is not None:
+                done(cells[key], time.perf_counter() - start)
+    return cells
+
+
+def evaluate_ray(policies: Sequence[str], sizes: Sequence[int] = (3, 5, 7),
+                 protocols: Sequence[str] | None = None, episodes: int = 200,
+                 task_name: str = "navigate", seed_start: int = EVAL_SEED_START,
+                 chunk: int = 10, config: RayConfig | None = None) -> list[Cell]:
+    """`runner.evaluate` for each policy, all chunks at once as Ray tasks; same cells, same order.
+    """
+    jobs = [((policy, *key), job) for policy in policies
+            for key, job in chunk_jobs(policy, sizes, protocols, episodes, task_name,
+                                       seed_start, chunk)]
+    cells = _cells(jobs, config or RayConfig(), "eval")
+    return [cells[key] for key in dict.fromkeys(key for key, _ in jobs)]
+
+
+def load_cell(path: Path, episodes: int, seed_start: int) -> Cell | None:
+    """The cell saved at `path` if it holds `episodes` episodes from `seed_start` (study rule)."""
+    if not path.exists():
+        return None
+    saved = json.loads(path.read_text())
+    if saved["episodes"] != episodes or saved["seeds"][0] != seed_start:
+        return None
+    values = {f.name: saved[f.name] for f in dataclasses.fields(Cell)}
+    values["success_ci"] = tuple(values["success_ci"])
+    values["seeds"] = tuple(values["seeds"])
+    return Cell(**values)
+
+
+def run_study_ray(out_dir: str | Path, controllers: Sequence[str], sizes: Sequence[int],
+                  episodes: int = 200, task_name: str = "navigate",
+                  seed_start: int = EVAL_SEED_START, chunk: int = 10,
+                  config: RayConfig | None = None) -> list[Cell]:
+    """`study.run_study` on Ray: the chunks of every missing cell run at once; finished cells
+    (out_dir/cells/*.json) are reused, and each new one is saved the moment it completes, with
+    `wall_s` the time from submitting the study to its last chunk.
+    """
+    out = Path(out_dir)
+    (out / "cells").mkdir(parents=True, exist_ok=True)
+    found: dict[tuple[str, int], Cell] = {}
+    jobs = []
+    for policy in controllers:
+        for k in sizes:
+            saved = load_cell(cell_path(out, policy, k), episodes, seed_start)
+            if saved is not None:
+                found[(policy, k)] = saved
+                continue
+            jobs += [((policy, *key), job) for key, job in
+                     chunk_jobs(policy, [k], None, episodes, task_name, seed_start, chunk)]
+
+    def save(cell: Cell, wall_s: float) -> None:  # the study's format, written atomically
+        path = cell_path(out, cell.policy, cell.num_uavs)
+        path.with_suffix(".tmp").write_text(
+            json.dumps(dataclasses.asdict(cell) | {"wall_s": wall_s}, indent=1))
+        path.with_suffix(".tmp").replace(path)
+
+    for (policy, k, _), cell in _cells(jobs, config or RayConfig(), "study", save).items():
+        found[(policy, k)] = cell
+    cells = [found[(policy, k)] for policy in controllers for k in sizes]
+    write_outputs(cells, out)
+    return cells
+
+
+# ----------------------------------------------------------------------------------------------
+def train_task(config: TrainConfig) -> dict[str, Any]:
+    """Trains one run to its episodes, resuming run_dir's checkpoint if there is one (a
+    finished run is restored, not redone); returns a summary."""
+    from flock_mj.agent.training import train
+
+    trainer = train(config, resume=(Path(config.run_dir) / "checkpoint.pt").exists())
+    return {"seed": config.seed, "run_dir": str(config.run_dir), "episodes": trainer.episode,
+            "updates": trainer.updates, "train_wall_s": round(trainer.wall_s, 1)}
+
+
+def train_ray(configs: Sequence[TrainConfig], config: RayConfig | None = None
+              ) -> list[dict[str, Any]]:
+    """Each TrainConfig as one Ray task (one CPU); summaries in the order given.
+
+    Run directories must be on storage that every node sees (the same path everywhere).
+    """
+    return ray_map(train_task, list(configs), config or RayConfig(), "train")
+
+
+def add_ray_flags(parser: argparse.ArgumentParser) -> None:
+    """--ray, --address, --num-cpus, --max-retries."""
+    group = parser.add_argument_group("Ray")
+    group.add_argument("--ray", action="store_true", help="run the tasks on Ray")
+    group.add_argument("--address", default=None,
+                       help="join this Ray cluster (implies --ray); default RAY_ADDRESS, "
+                            "else a local cluster")
+    group.add_argument("--num-cpus", type=int, default=None,
+                       help="CPUs of the local Ray cluster (default: all)")
+    group.add_argument("--max-retries", type=int, default=3,
+                       help="resubmissions of a task whose worker died")
+
+
+def ray_config(args: argparse.Namespace, progress: bool = True) -> RayConfig | None:
+    """The RayConfig the flags ask for, or None for the local path."""
+    if not (args.ray or args.address):
+        return None
+    return RayConfig(args.address, args.num_cpus, args.max_retries, progress)
