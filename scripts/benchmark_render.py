@@ -19,14 +19,16 @@ import time
 
 
 def measure(args: argparse.Namespace) -> dict[str, float]:
-    """Frames/s in this process's backend: each view alone (frame() only, median wall time, and
-    CPU time of all this process's threads, llvmpipe's included), and a whole render_episode to
-    MP4 of the top view (stepping, overlays, encoding)."""
+    """Frames/s in this process's backend: each view alone (frame() with its caption, median
+    wall time, and CPU time of all this process's threads, llvmpipe's included), the caption's
+    own cost, and a whole render_episode to MP4 of the top view (stepping, overlays, caption,
+    encoding)."""
     import numpy as np
 
     import flock_mj
     from flock_mj.baselines.controllers import GreedyController
-    from flock_mj.viz.rendering import FlockRenderer, render_episode
+    from flock_mj.viz.caption import draw_caption
+    from flock_mj.viz.rendering import FlockRenderer, episode_caption, render_episode
 
     env = flock_mj.load(args.task, {"num_uavs": args.num_uavs, "random": args.seed})
     policy = GreedyController()
@@ -35,26 +37,33 @@ def measure(args: argparse.Namespace) -> dict[str, float]:
         if ts.last():
             break
         ts = env.step(policy(ts.observation))
+    caption = [] if args.no_caption else episode_caption(
+        env.task.step_count, env.step_limit, env.task.outcome(), "greedy")
     out: dict[str, float] = {}
     for view in ("top", "follow"):
         with FlockRenderer(env.physics, camera=view, width=args.width, height=args.height,
                            show_rays=args.rays) as renderer:
             for _ in range(3):
-                renderer.frame()
+                image = renderer.frame(caption)
             times = []
             cpu = time.process_time()
             for _ in range(args.frames):
                 start = time.perf_counter()
-                renderer.frame()
+                renderer.frame(caption)
                 times.append(time.perf_counter() - start)
             cpu = (time.process_time() - cpu) / args.frames
         out[view] = float(1.0 / np.median(times))
         out[f"{view}_cpu_ms"] = 1e3 * cpu
+    start = time.perf_counter()
+    for _ in range(args.frames):
+        draw_caption(image, caption)
+    out["caption_ms"] = 1e3 * (time.perf_counter() - start) / args.frames
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         result, _ = render_episode(env, policy, os.path.join(tmp, "bench.mp4"), camera="top",
                                    width=args.width, height=args.height,
-                                   max_steps=args.frames - 1, progress=False)
+                                   max_steps=args.frames - 1, progress=False,
+                                   label=None if args.no_caption else "greedy")
         out["top_episode_mp4"] = (result.steps + 1) / (time.perf_counter() - start)
     return out
 
@@ -70,6 +79,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--warm-steps", type=int, default=20)
     parser.add_argument("--rays", action="store_true", help="also draw rangefinder rays")
+    parser.add_argument("--no-caption", action="store_true", help="frames without the caption")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -83,7 +93,8 @@ def main() -> None:
           f"median of {args.frames} frames")
     print("frames/s by wall clock; CPU ms per frame (all threads) in brackets: 1000 / CPU ms is "
           "what one free core would give")
-    print(f"{'backend':8} {'top-down':>18} {'follow':>18} {'top mp4 episode':>16}")
+    print(f"{'backend':8} {'top-down':>18} {'follow':>18} {'top mp4 episode':>16} "
+          f"{'caption':>8}")
     for backend in args.backends:
         why = probe_backend(backend)
         if why is not None:
@@ -99,7 +110,7 @@ def main() -> None:
         fps = json.loads(proc.stdout.strip().splitlines()[-1])
         print(f"{backend:8} {fps['top']:>6.1f}/s ({fps['top_cpu_ms']:5.1f} ms) "
               f"{fps['follow']:>6.1f}/s ({fps['follow_cpu_ms']:5.1f} ms) "
-              f"{fps['top_episode_mp4']:>14.1f}/s")
+              f"{fps['top_episode_mp4']:>14.1f}/s {fps['caption_ms']:>5.2f} ms")
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
 
 

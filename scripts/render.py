@@ -27,6 +27,8 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=None)
     parser.add_argument("--rays", action="store_true", help="draw rangefinder rays")
     parser.add_argument("--no-trail", action="store_true")
+    parser.add_argument("--no-caption", action="store_true",
+                        help="no step / outcome / policy caption on the frames")
     parser.add_argument("--out", default="out/video.mp4")
     parser.add_argument("--record", default=None, help="also save the Recording (.npz) here")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -41,7 +43,8 @@ def main() -> None:
     result, recording = render_episode(
         env, load_policy(args.policy), args.out, camera=args.camera, width=args.width,
         height=args.height, fps=args.fps, max_steps=args.max_steps, show_rays=args.rays,
-        trail=not args.no_trail, progress=not args.quiet, seed=args.seed)
+        trail=not args.no_trail, progress=not args.quiet, seed=args.seed,
+        label=None if args.no_caption else args.policy)
     if args.record:
         recording.save(args.record)
     print(f"{args.out} ({backend}): {result.steps} steps, {result.arrived}/{result.num_uavs} "

@@ -17,15 +17,29 @@ SECTIONS: dict[str, tuple[str, ...]] = {
 
 
 def table_lines(path: Path) -> list[str]:
+    """The Markdown table rows of a file (lines starting with "|")."""
     return [line for line in path.read_text().splitlines() if line.startswith("|")]
 
 
 def merged(paths: tuple[str, ...]) -> str | None:
+    """The tables of `paths` as one: the first's header, then every table's rows (None if one
+    of the files is missing)."""
     tables = [table_lines(Path(p)) for p in paths if Path(p).exists()]
     if len(tables) < len(paths):
         return None
     rows = [line for table in tables for line in table[2:]]
     return "\n".join(tables[0][:2] + rows)
+
+
+def replace_section(text: str, name: str, body: str) -> tuple[str, int]:
+    """`text` with the lines between <!-- name:start --> and <!-- name:end --> set to `body`,
+    and how many marker pairs were found."""
+    pattern = re.compile(rf"(<!-- {name}:start -->\n)(?:.*?\n)?(<!-- {name}:end -->)", re.S)
+
+    def fill(match: re.Match[str]) -> str:
+        return f"{match.group(1)}{body}\n{match.group(2)}"
+
+    return pattern.subn(fill, text)
 
 
 def main() -> None:
@@ -39,8 +53,7 @@ def main() -> None:
         if body is None:
             print(f"skip {name}: missing one of {list(sources)}")
             continue
-        pattern = re.compile(rf"(<!-- {name}:start -->\n)(?:.*?\n)?(<!-- {name}:end -->)", re.S)
-        text, n = pattern.subn(lambda m, b=body: m.group(1) + b + "\n" + m.group(2), text)
+        text, n = replace_section(text, name, body)
         print(f"{name}: {'updated' if n else 'no markers in README'} from {list(sources)}")
     readme.write_text(text)
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import flock_mj
-from flock_mj.baselines.classic import ClassicConfig, ClassicFlocking, bump, phi, sigma_norm
+from flock_mj.baselines.classic import ClassicFlocking, bump, phi, sigma_norm
 from flock_mj.baselines.controllers import GreedyController
 from flock_mj.env import task as task_module
 from flock_mj.env.world import City
@@ -98,7 +98,7 @@ def _one_building_city(config, num_uavs, arrival_radius, random):
 
 def test_flies_around_a_building_in_the_way_to_the_target(monkeypatch):
     monkeypatch.setattr(task_module, "generate_city", _one_building_city)
-    env = flock_mj.load("navigate_open", {"num_uavs": 1, "random": 0})
+    env = flock_mj.load("navigate", {"num_uavs": 1, "random": 0})  # a model with slots
     greedy, _ = run_episode(env, GreedyController())
     assert greedy.crashed == 1  # the building does block the straight line
     result, rec = run_episode(env, flock_mj.load_policy("classic"), record=True)
@@ -108,7 +108,7 @@ def test_flies_around_a_building_in_the_way_to_the_target(monkeypatch):
     assert clearance.min() > 3.0
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", range(6))
 def test_keeps_three_uavs_apart_in_open_space_while_reaching_the_target(seed):
     env = flock_mj.load("navigate_open", {"num_uavs": 3, "random": seed})
     result, rec = run_episode(env, flock_mj.load_policy("classic"), record=True)
@@ -120,11 +120,35 @@ def test_keeps_three_uavs_apart_in_open_space_while_reaching_the_target(seed):
             d = pairwise_distances(pos[active])
             np.fill_diagonal(d, np.inf)
             closest = min(closest, float(d.min()))
-    assert closest > 5.0
+    # Twice the collision distance (2 UAV radii): a near miss fails too. Seeds 0-7 measured
+    # 5.3-9.5 m against this 4 m bound.
+    assert closest > 2 * 2 * env.task.config.uav.radius
+    # Connected at every step but a few: seeds 0-7 measured 1.0.
     assert result.cohesion > 0.9
 
 
-def test_config_defaults_are_valid_and_frozen():
-    config = ClassicConfig()
-    with pytest.raises(AttributeError):
-        config.c1_alpha = 1.0  # type: ignore[misc]
+@pytest.mark.parametrize(("gain", "value"), [
+    ("epsilon", 0.0), ("sensing_radius", -1.0), ("c1_beta", -0.5), ("h_alpha", 1.0),
+    ("h_beta", -0.1), ("phi_b", 1.0), ("desired_distance", 90.0), ("min_speed", 9.0),
+    ("rangefinder_fov", 7.0),
+])
+def test_each_bad_gain_is_rejected_by_name(gain, value):
+    # phi_b < phi_a (5), desired_distance > sensing_radius (80), min_speed > max_speed (8)
+    with pytest.raises(flock_mj.ConfigError, match=gain):
+        ClassicFlocking(**{gain: value})
+
+
+def test_its_rays_point_where_the_environments_rangefinders_do():
+    # A hit on ray j pushes the UAV away from that ray's direction in the world, which is
+    # where the environment's rangefinder j looks (its site's z axis).
+    env = flock_mj.load("navigate_open", {"num_uavs": 1, "random": 0})
+    ts = env.reset()
+    m, d = env.physics.model.ptr, env.physics.data.ptr
+    policy = ClassicFlocking(lookahead=0.0, c2_beta=0.0)
+    heading = ts.observation["heading"]
+    for j in (0, 2, 4, 8):
+        ranges = np.full((1, 9), 100.0)
+        ranges[0, j] = 10.0
+        push = policy.beta(ranges, heading, np.zeros((1, 2)))[0]
+        look = d.site_xmat[m.site(f"uav_0/rf_{j}").id].reshape(3, 3)[:2, 2]
+        assert np.dot(push, look) / np.linalg.norm(push) == pytest.approx(-1.0, abs=1e-9)

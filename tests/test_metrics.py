@@ -34,3 +34,28 @@ def test_nearest_neighbour_distances_ignore_finished_uavs():
 def test_wilson_interval_matches_tables(k, n, lo, hi):
     got = metrics.wilson_interval(k, n)
     assert got == pytest.approx((lo, hi), abs=1e-3)
+
+
+def test_nearest_neighbour_distances_of_a_whole_episode_equal_each_step_alone():
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(0.0, 100.0, size=(6, 4, 2))
+    active = rng.random((6, 4)) > 0.3
+    batched = metrics.nearest_neighbour_distances(pos, active)
+    assert batched.shape == (6, 4)
+    for t in range(6):
+        for i in range(4):
+            others = [np.linalg.norm(pos[t, i] - pos[t, j]) for j in range(4)
+                      if j != i and active[t, j]]
+            assert batched[t, i] == pytest.approx(min(others) if others else np.inf)
+
+
+def test_wilson_interval_widens_with_confidence_and_knows_nothing_of_no_trials():
+    assert metrics.wilson_interval(0, 0) == (0.0, 1.0)
+    lo95, hi95 = metrics.wilson_interval(30, 40)
+    lo99, hi99 = metrics.wilson_interval(30, 40, confidence=0.99)
+    assert lo99 < lo95 < 0.75 < hi95 < hi99
+    # the closed form, z = 2.5758 for 99%
+    z, p, n = 2.5758293, 0.75, 40
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    assert (lo99, hi99) == pytest.approx((centre - half, centre + half), abs=1e-6)

@@ -1,5 +1,6 @@
-"""Rendering: MP4 frames and size, moving and non-blank frames, UAV markers and trails on the pixels
-the top camera projects them to, the follow camera's anchor, both GL backends, argument checks."""
+"""Rendering: MP4 frames and size, moving and non-blank frames, UAV markers (of a visible size)
+and trails on the pixels the top camera projects them to (perspective or orthographic), the
+follow camera's anchor, the caption, both GL backends, argument checks."""
 
 from __future__ import annotations
 
@@ -13,17 +14,21 @@ from pathlib import Path
 from typing import Any
 
 import imageio.v2 as imageio
+import mujoco
 import numpy as np
 import pytest
 
 import flock_mj
 from flock_mj.baselines.controllers import GreedyController
-from flock_mj.env.mjcf import UAV_COLOURS
+from flock_mj.env.mjcf import uav_colour
 from flock_mj.env.suite import FlockEnvironment
+from flock_mj.env.task import Outcome
 from flock_mj.errors import ConfigError
 from flock_mj.evaluation.rollout import Recording
+from flock_mj.viz.caption import draw_caption
 from flock_mj.viz.gl import probe_backend
-from flock_mj.viz.rendering import FlockRenderer, render_episode
+from flock_mj.viz.markers import HALO_SCALE, MARKER_MIN_PX
+from flock_mj.viz.rendering import FlockRenderer, episode_caption, render_episode
 
 FRAMES = 12
 W, H = 160, 120
@@ -67,14 +72,27 @@ def test_frames_are_not_blank_and_change(video: tuple[Recording, list[np.ndarray
 def _top_projection(env: FlockEnvironment, xyz: np.ndarray, width: int, height: int
                     ) -> np.ndarray:
     """(n, 2) pixel (col, row) of world points in the `top` camera: straight down from its
-    position, fovy 45, image x along world +x and image up along world +y."""
+    position, image x along world +x and image up along world +y; MuJoCo's fovy is the vertical
+    view angle (degrees) of a perspective camera and the view's height (metres) of an
+    orthographic one."""
     m = env.physics.model.ptr
-    cam = m.cam_pos[m.camera("top").id]
-    f = (height / 2) / math.tan(math.radians(45) / 2)
-    depth = cam[2] - xyz[:, 2]
-    col = width / 2 + f * (xyz[:, 0] - cam[0]) / depth
-    row = height / 2 - f * (xyz[:, 1] - cam[1]) / depth
+    top = m.camera("top").id
+    cam, fovy = m.cam_pos[top], float(m.cam_fovy[top])
+    if m.cam_projection[top] == mujoco.mjtProjection.mjPROJ_ORTHOGRAPHIC:
+        px_per_m = np.full(len(xyz), height / fovy)
+    else:
+        px_per_m = (height / 2) / math.tan(math.radians(fovy) / 2) / (cam[2] - xyz[:, 2])
+    col = width / 2 + px_per_m * (xyz[:, 0] - cam[0])
+    row = height / 2 - px_per_m * (xyz[:, 1] - cam[1])
     return np.column_stack([col, row])
+
+
+def _make_orthographic(env: FlockEnvironment) -> None:
+    """Switches the compiled model's top camera to orthographic over the whole city."""
+    m = env.physics.model.ptr
+    top = m.camera("top").id
+    m.cam_projection[top] = mujoco.mjtProjection.mjPROJ_ORTHOGRAPHIC
+    m.cam_fovy[top] = 1.08 * env.task.config.world.side
 
 
 def _colour_near(img: np.ndarray, col: float, row: float, rgb: np.ndarray, radius: int = 1
@@ -85,10 +103,13 @@ def _colour_near(img: np.ndarray, col: float, row: float, rgb: np.ndarray, radiu
     return float(np.linalg.norm(patch.astype(float) - rgb, axis=2).min())
 
 
+@pytest.mark.parametrize("projection", ["model", "orthographic"])
 @pytest.mark.parametrize("task", ["navigate_open", "navigate"])
-def test_uavs_visible_where_the_top_camera_projects_them(task: str) -> None:
+def test_uavs_visible_where_the_top_camera_projects_them(task: str, projection: str) -> None:
     env = _env(task, k=5, seed=2)
     ts = env.reset()
+    if projection == "orthographic":
+        _make_orthographic(env)
     policy = GreedyController()
     for _ in range(4):
         ts = env.step(policy(ts.observation))
@@ -99,10 +120,32 @@ def test_uavs_visible_where_the_top_camera_projects_them(task: str) -> None:
     assert img.shape == (480, 640, 3)
     pix = _top_projection(env, pos, 640, 480)
     for k, (col, row) in enumerate(pix):
-        rgb = np.array(UAV_COLOURS[k]) * 255
+        rgb = np.array(uav_colour(k)) * 255
         assert _colour_near(img, col, row, rgb) < 20, f"UAV {k} not drawn at pixel {col, row}"
         # and not just anywhere: the point mirrored through the image centre shows no UAV
         assert _colour_near(img, 640 - col, 480 - row, rgb, radius=3) > 60
+
+
+@pytest.mark.parametrize("size", [(640, 480), (320, 240)])
+def test_top_view_markers_are_at_least_the_minimum_size(size: tuple[int, int]) -> None:
+    # One UAV in the open. Its opaque disc must cover a circle of MARKER_MIN_PX - 1 pixels
+    # (one pixel of anti-aliased rim) less the heading tick across it (2 px x radius); its halo
+    # must tint at least half of a circle HALO_SCALE times larger, less 2 px. Measured here:
+    # ~40 disc and ~138 tinted pixels, against bounds of 20 and 56.
+    width, height = size
+    env = _env(k=1, seed=0)
+    env.reset()
+    pos = np.column_stack([env.physics.uav_positions(), [env.task.config.uav.altitude]])
+    with FlockRenderer(env.physics, camera="top", width=width, height=height,
+                       trail=False) as renderer:
+        img = renderer.frame().astype(float)
+    col, row = _top_projection(env, pos, width, height)[0]
+    r = MARKER_MIN_PX
+    n = int(HALO_SCALE * r) + 4
+    patch = img[int(row) - n:int(row) + n + 1, int(col) - n:int(col) + n + 1]
+    distance = np.linalg.norm(patch - np.array(uav_colour(0)) * 255, axis=2)
+    assert (distance < 40).sum() >= math.pi * (r - 1) ** 2 - 2 * r
+    assert (distance < 100).sum() >= math.pi * (HALO_SCALE * r - 2) ** 2 / 2
 
 
 def test_trail_passes_through_the_start() -> None:
@@ -119,7 +162,7 @@ def test_trail_passes_through_the_start() -> None:
     moved = np.hypot(*(env.physics.uav_positions() - start[:, :2]).T)
     assert moved.min() > 40.0  # the markers have left the start
     for k, (col, row) in enumerate(_top_projection(env, start, 640, 480)):
-        assert _colour_near(img, col, row, np.array(UAV_COLOURS[k]) * 255) < 40
+        assert _colour_near(img, col, row, np.array(uav_colour(k)) * 255) < 40
 
 
 def test_follow_camera_tracks_centroid_of_flying_uavs() -> None:
@@ -142,6 +185,43 @@ def test_rays_and_no_trail_still_render(tmp_path: Path) -> None:
                                        show_rays=True, trail=False, progress=False)
     assert result.steps == 3 and recording.positions.shape == (4, 2, 2)
     assert len(_frames(path)) == 4
+
+
+def test_caption_counts_the_outcome() -> None:
+    outcome = Outcome(arrived=np.array([True, False, False, True]),
+                      crashed=np.array([False, True, False, False]),
+                      collided=np.array([False, True, False, False]),
+                      finish_step=np.array([30, 12, -1, 41]))
+    assert episode_caption(42, 500.0, outcome, "protocol1") == [
+        "protocol1  step 42/500", "flying 1  arrived 2  crashed 1"]
+    assert episode_caption(0, math.inf, outcome)[0] == "step 0"
+
+
+def test_caption_is_drawn_only_in_its_box() -> None:
+    grey = np.full((120, 200, 3), 200, np.uint8)
+    one = draw_caption(grey.copy(), ["step 1"], font_px=12)
+    two = draw_caption(grey.copy(), ["step 2"], font_px=12)
+    changed = np.flatnonzero((one != grey).any(axis=(0, 2)))
+    rows = np.flatnonzero((one != grey).any(axis=(1, 2)))
+    assert rows[0] == 0 and changed[0] == 0  # the box starts at the top-left corner
+    assert rows[-1] < 30 and changed[-1] < 80  # one short line: a small box
+    box = one[:rows[-1] + 1, :changed[-1] + 1]
+    assert (box < 100).mean() > 0.5  # darkened behind the text...
+    assert (box > 230).sum() > 10  # ... with bright glyph pixels
+    differs = np.flatnonzero((one != two).any(axis=(0, 2)))
+    assert len(differs) and differs.min() > 5 * 7  # only the last glyph differs
+    assert draw_caption(grey.copy(), []).tolist() == grey.tolist()
+
+
+def test_renderer_draws_the_caption_over_the_follow_views_top_left_only() -> None:
+    env = _env(k=3, seed=1)
+    env.reset()
+    with FlockRenderer(env.physics, camera="both", width=W, height=H) as renderer:
+        plain = renderer.frame().astype(int)
+        captioned = renderer.frame(["protocol1  step 0/500"]).astype(int)  # same state
+    rows, cols = np.nonzero(np.abs(plain - captioned).max(axis=2) > 0)
+    assert len(rows) > 50
+    assert rows.max() < H // 4 and cols.min() >= W and cols.max() < 2 * W  # follow view corner
 
 
 @pytest.mark.parametrize("kwargs", [{"camera": "side"}, {"width": 161}, {"height": 0},

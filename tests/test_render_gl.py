@@ -75,29 +75,55 @@ def _child(code: str, **env_vars: str) -> str:
     return proc.stdout.strip().splitlines()[-1]
 
 
-def test_user_choice_is_told_apart_from_flock_mj_default() -> None:
-    # gl.py imports nothing from flock_mj, so a child can load it alone (no MuJoCo: fast) after
-    # doing what flock_mj/__init__.py does with MUJOCO_GL.
-    code = (
-        "import importlib.util, os\n"
-        f"spec = importlib.util.spec_from_file_location('g', {gl.__file__!r})\n"
-        "g = importlib.util.module_from_spec(spec); spec.loader.exec_module(g)\n"
-        "os.environ.setdefault('MUJOCO_GL', 'egl')\n"
-        "print(g.requested_backend())\n"
-    )
-    assert _child(code) == "None"  # flock_mj put "egl" there, the user did not
-    assert _child(code, MUJOCO_GL="egl") == "egl"
-    assert _child(code, MUJOCO_GL="osmesa") == "osmesa"
+def test_requested_backend_is_the_users_variable(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    assert gl.requested_backend() is None
+    monkeypatch.setenv("MUJOCO_GL", "")
+    assert gl.requested_backend() is None
+    monkeypatch.setenv("MUJOCO_GL", " OSMesa ")
+    assert gl.requested_backend() == "osmesa"
+
+
+_REPORT = (
+    "from mujoco.rendering.classic import gl_context\n"
+    "import dm_control._render as dm\n"
+    "print(chosen, os.environ['MUJOCO_GL'], gl_context.GLContext.__module__, dm.BACKEND,\n"
+    "      os.environ.get(g.CHECKED_VARIABLE))\n"
+)
 
 
 def test_select_reexecs_with_the_backend_that_works() -> None:
+    # With MUJOCO_GL unset, importing flock_mj loads MuJoCo and dm_control with GLFW: the
+    # script must come back with the probed backend in both, and the marker gone.
     if ctypes.util.find_library("OSMesa") is None:  # a probe would cost a process
         pytest.skip("OSMesa is unavailable here (apt-get install libosmesa6)")
     code = (
         "import os, flock_mj.viz.gl as g\n"
+        "if g.CHECKED_VARIABLE not in os.environ:  # the first run, before the re-exec\n"
+        "    assert g.loaded_backends() == {'glfw'}, g.loaded_backends()\n"
         "g.probe_backend = lambda name, timeout=60.0: None if name == 'osmesa' else 'no EGL'\n"
-        "chosen = g.select_backend()\n"
-        "from mujoco.rendering.classic import gl_context\n"
-        "print(chosen, os.environ['MUJOCO_GL'], gl_context.GLContext.__module__)\n"
+        "chosen = g.select_backend()\n" + _REPORT
     )
-    assert _child(code) == "osmesa osmesa mujoco.osmesa"
+    assert _child(code) == "osmesa osmesa mujoco.osmesa osmesa None"
+
+
+def test_select_without_a_variable_renders_with_egl_when_it_works() -> None:
+    if gl.probe_backend("egl") is not None:
+        pytest.skip("EGL is unavailable here (install libegl1)")
+    code = "import os, flock_mj.viz.gl as g\nchosen = g.select_backend()\n" + _REPORT
+    assert _child(code) == "egl egl mujoco.egl egl None"
+
+
+def test_a_reexecuted_process_never_reexecs_again() -> None:
+    # The marker says "already re-executed"; a backend mismatch then raises instead of looping.
+    code = (
+        "import os\n"
+        "os.environ.update(MUJOCO_GL='osmesa', FLOCK_MJ_GL_CHECKED='osmesa')\n"
+        "import flock_mj.viz.gl as g\n"
+        "import sys; sys.modules['dm_control._render'].BACKEND = 'glfw'\n"
+        "try:\n"
+        "    g.select_backend()\n"
+        "except g.RenderBackendError as e:\n"
+        "    print('raised', 'MUJOCO_GL=osmesa' in str(e))\n"
+    )
+    assert _child(code) == "raised True"

@@ -5,21 +5,26 @@ from __future__ import annotations
 import pytest
 
 import flock_mj
+from flock_mj.agent.policy import ActorPolicy
 from flock_mj.evaluation.rollout import run_episode
 from flock_mj.evaluation.runner import EVAL_SEED_START
 
-SEEDS = range(EVAL_SEED_START, EVAL_SEED_START + 8)
+SEEDS = range(EVAL_SEED_START, EVAL_SEED_START + 12)
+"""The first 12 of the 200 cities of docs/results/table2.md."""
+MINIMUM = 10
+"""Successes required of 12. Table 2 (200 episodes, K = 3): 97.0% for protocol1 and 98.0% for
+protocol2, 95% Wilson lower bounds 93.6% and 95.0%. A policy at 93.6% would fall below 10/12
+with probability 3.7%; one degraded to 60% would reach it with probability 8%."""
 
 
-@pytest.mark.parametrize(("name", "protocol", "minimum"), [("protocol1", "I", 7),
-                                                          ("protocol2", "II", 6)])
-def test_shipped_policy_succeeds_on_fixed_held_out_seeds(name, protocol, minimum):
+@pytest.mark.parametrize(("name", "protocol"), [("protocol1", "I"), ("protocol2", "II")])
+def test_shipped_policy_succeeds_on_fixed_held_out_seeds(name, protocol):
     policy = flock_mj.load_policy(name)
+    assert isinstance(policy, ActorPolicy)
     assert policy.task_config.protocol == protocol and policy.task_config.num_uavs == 3
     wins = 0
     for seed in SEEDS:
         env = flock_mj.load("navigate", {"num_uavs": 3, "protocol": protocol, "random": seed})
         result, _ = run_episode(env, policy, seed=seed)
         wins += result.success
-    # 200-episode evaluation: 97.5% (I) and 94% (II) at K = 3; these 8 seeds are its first 8.
-    assert wins >= minimum, f"{name}: {wins}/8 successes"
+    assert wins >= MINIMUM, f"{name}: {wins}/{len(SEEDS)} successes"

@@ -66,7 +66,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from flock_mj.config import check_range, field_names
-from flock_mj.env.uav import wrap_angles
+from flock_mj.env.uav import UavConfig, wrap_angles
 from flock_mj.errors import ConfigError
 
 
@@ -275,7 +275,8 @@ class ClassicFlocking:
         return action
 
     def _angles(self, num_rays: int) -> np.ndarray:
+        """The environment's own fan (`UavConfig.rangefinder_angles`) for `num_rays` rays."""
         if len(self._ray_angles) != num_rays:
-            half = self.config.rangefinder_fov / 2
-            self._ray_angles = np.zeros(1) if num_rays == 1 else np.linspace(-half, half, num_rays)
+            fan = UavConfig(num_rangefinders=num_rays, rangefinder_fov=self.config.rangefinder_fov)
+            self._ray_angles = fan.rangefinder_angles()
         return self._ray_angles

@@ -1,37 +1,47 @@
-"""Episode metrics shared by evaluation and the study: Wilson intervals, neighbour distances,
-cohesion.
+"""Episode metrics shared by evaluation, the study and the figures: Wilson intervals, neighbour
+distances, cohesion.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 
-def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
-    """95% Wilson score interval for a binomial proportion (Wilson 1927)."""
+def wilson_interval(successes: int, trials: int, confidence: float = 0.95
+                    ) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (Wilson 1927), through scipy.
+
+    Args:
+        successes: k, in 0..trials.
+        trials: n; with n = 0 nothing is known and the interval is (0, 1).
+        confidence: the interval's confidence level, in (0, 1).
+    """
     if trials <= 0:
         return (0.0, 1.0)
-    p = successes / trials
-    denom = 1.0 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(successes), int(trials)).proportion_ci(confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 def pairwise_distances(positions: np.ndarray) -> np.ndarray:
-    """(K, K) distances between (K, 2) positions."""
-    rel = positions[None, :, :] - positions[:, None, :]
+    """(..., K, K) distances between (..., K, 2) positions."""
+    rel = positions[..., None, :, :] - positions[..., :, None, :]
     return np.hypot(rel[..., 0], rel[..., 1])
 
 
 def nearest_neighbour_distances(positions: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """(K,) distance from each UAV to its nearest other active UAV; inf where there is none."""
+    """(..., K) distance from each UAV to its nearest other active UAV; inf where there is none.
+
+    Args:
+        positions: (..., K, 2) positions, e.g. (K, 2) for one step or (T, K, 2) for an episode.
+        active: (..., K) bool, which UAVs count as neighbours.
+    """
+    k = positions.shape[-2]
     d = pairwise_distances(positions)
-    d[:, ~active] = np.inf
-    np.fill_diagonal(d, np.inf)
-    return d.min(axis=1) if len(d) else d.sum(axis=1)
+    ignored = ~np.asarray(active, bool)[..., None, :] | np.eye(k, dtype=bool)
+    d = np.where(ignored, np.inf, d)
+    return d.min(axis=-1) if k else d.sum(axis=-1)
 
 
 def is_connected(positions: np.ndarray, radius: float) -> bool:

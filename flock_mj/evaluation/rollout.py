@@ -13,13 +13,12 @@ import numpy as np
 
 from flock_mj.env import rewards
 from flock_mj.env.suite import FlockEnvironment
+from flock_mj.env.task import Outcome
+from flock_mj.errors import ConfigError
 from flock_mj.evaluation import metrics
 
 Policy = Callable[[Mapping[str, np.ndarray]], np.ndarray]
 """policy(time_step.observation) -> (K, 2) action in the action spec's units."""
-
-COHESION_RADIUS = 50.0
-"""Proximity-graph radius of the cohesion metric: eq. (3)'s too_far distance."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,7 +40,8 @@ class EpisodeResult:
     mean_nn_distance: float
     """Nearest-neighbour distance averaged over steps and flying UAVs (nan with K = 1)."""
     cohesion: float
-    """Fraction of steps with >= 2 flying UAVs whose 50 m proximity graph is connected."""
+    """Fraction of steps with >= 2 flying UAVs whose proximity graph is connected; its radius is
+    eq. (3)'s too_far distance of the task (`RewardConfig.too_far`, 50 m by default)."""
     mean_return: float
     """Undiscounted return per UAV, averaged over UAVs."""
     term_returns: dict[str, float]
@@ -53,8 +53,10 @@ class Recording:
     """Every step of one episode: index 0 is the reset. Saved as .npz with these field names.
 
     positions (T+1, K, 2) m, headings (T+1, K) rad, speeds (T+1, K) m/s, active (T+1, K) bool,
-    rewards (T, K), buildings (N, 4) x, y, radius, height, target (2,), and scalars
-    arrival_radius, altitude, seed, protocol.
+    rewards (T, K), buildings (N, 4) x, y, radius, height, target (2,); the outcome per UAV at
+    the end: arrived, crashed, collided (K,) bool and finish_step (K,) int (the step at which it
+    arrived or crashed, so index finish_step of the arrays is where it finished; -1: still
+    flying); and scalars arrival_radius, altitude, seed, protocol.
     """
 
     positions: np.ndarray
@@ -64,25 +66,107 @@ class Recording:
     rewards: np.ndarray
     buildings: np.ndarray
     target: np.ndarray
+    arrived: np.ndarray
+    crashed: np.ndarray
+    collided: np.ndarray
+    finish_step: np.ndarray
     arrival_radius: float
     altitude: float
     seed: int
     protocol: str
 
     def save(self, path: str | Path) -> None:
+        """Writes every field to a compressed .npz at `path`."""
         arrays: dict[str, Any] = {f.name: np.asarray(getattr(self, f.name))
                                   for f in dataclasses.fields(self)}
         np.savez_compressed(path, **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> Recording:
+        """Reads a recording written by `save`.
+
+        Raises:
+            ConfigError: the file lacks fields (written by an older flock_mj: record it again).
+        """
         with np.load(path, allow_pickle=False) as z:
+            missing = [f.name for f in dataclasses.fields(cls) if f.name not in z.files]
+            if missing:
+                raise ConfigError(f"recording {path} has no field(s) {missing}; it was written "
+                                  "by an older flock_mj: record the episode again")
             values = {f.name: z[f.name] for f in dataclasses.fields(cls)}
         for name in ("arrival_radius", "altitude"):
             values[name] = float(values[name])
         values["seed"] = int(values["seed"])
         values["protocol"] = str(values["protocol"])
         return cls(**values)
+
+
+class EpisodeMeter:
+    """Accumulates one episode's metrics, and optionally its recording, one step at a time.
+
+    Args:
+        num_uavs: K.
+        cohesion_radius: the proximity-graph radius of the cohesion metric, metres.
+        record: keep every step's positions, headings, speeds, activity and rewards.
+    """
+
+    def __init__(self, num_uavs: int, cohesion_radius: float, record: bool = False):
+        self.num_uavs, self.cohesion_radius, self.record = num_uavs, cohesion_radius, record
+        self.frames: list[tuple[np.ndarray, ...]] = []
+        self.step_rewards: list[np.ndarray] = []
+        self.nn_sum, self.nn_count, self.connected, self.multi = 0.0, 0, 0, 0
+        self.terms = np.zeros(len(rewards.TERMS))
+        self.returns = np.zeros(num_uavs)
+
+    def observe(self, obs: Mapping[str, np.ndarray]) -> None:
+        """Adds the flock state of one observation (the reset's or a step's)."""
+        active = obs["active"] > 0.5
+        if self.record:
+            self.frames.append((obs["position"], obs["heading"], obs["speed"], active))
+        if active.sum() >= 2:
+            nn = metrics.nearest_neighbour_distances(obs["position"], active)[active]
+            self.nn_sum += float(nn.sum())
+            self.nn_count += len(nn)
+            self.multi += 1
+            self.connected += metrics.is_connected(obs["position"][active],
+                                                   self.cohesion_radius)
+
+    def step(self, obs: Mapping[str, np.ndarray], reward: np.ndarray, term_totals: np.ndarray
+             ) -> None:
+        """Adds one step: its observation, (K,) rewards and per-term totals over UAVs."""
+        self.returns += reward
+        self.terms += term_totals
+        if self.record:
+            self.step_rewards.append(np.asarray(reward))
+        self.observe(obs)
+
+    def result(self, outcome: Outcome, steps: int, seed: int = -1) -> EpisodeResult:
+        """The episode's metrics, given its final outcome and step count."""
+        k = self.num_uavs
+        arrival = outcome.finish_step[outcome.arrived]
+        nan = float("nan")
+        return EpisodeResult(
+            seed=seed, num_uavs=k, success=outcome.success, arrived=int(outcome.arrived.sum()),
+            crashed=int(outcome.crashed.sum()), collided=int(outcome.collided.sum()),
+            steps=int(steps), mean_arrival_time=float(arrival.mean()) if len(arrival) else nan,
+            mean_nn_distance=self.nn_sum / self.nn_count if self.nn_count else nan,
+            cohesion=self.connected / self.multi if self.multi else nan,
+            mean_return=float(self.returns.mean()),
+            term_returns={n: float(v / k) for n, v in zip(rewards.TERMS, self.terms, strict=True)},
+        )
+
+    def recording(self, env: FlockEnvironment, outcome: Outcome, seed: int = -1) -> Recording:
+        """The recorded steps with `env`'s city and `outcome`; needs `record=True`."""
+        if not self.record:
+            raise ConfigError("EpisodeMeter(record=False) keeps no recording")
+        pos, head, speed, act = (np.stack(x) for x in zip(*self.frames, strict=True))
+        config = env.task.config
+        return Recording(
+            pos, head, speed, act, np.array(self.step_rewards).reshape(-1, self.num_uavs),
+            env.physics.buildings(), env.physics.target_position(),
+            outcome.arrived.copy(), outcome.crashed.copy(), outcome.collided.copy(),
+            outcome.finish_step.copy(), config.arrival_radius, config.uav.altitude, seed,
+            config.protocol)
 
 
 def run_episode(
@@ -97,55 +181,21 @@ def run_episode(
         seed: reported in the result and the recording only.
         record: also return a `Recording`.
         on_step: called after reset and after every step (rendering hooks in here).
+
+    Returns:
+        The episode's metrics, and its recording (None unless `record`).
     """
     ts = env.reset()
-    physics, task = env.physics, env.task
-    k = task.config.num_uavs
-    frames: list[tuple[np.ndarray, ...]] = []
-    step_rewards: list[np.ndarray] = []
-    nn_sum, nn_count, connected, multi = 0.0, 0, 0, 0
-    terms = np.zeros(len(rewards.TERMS))
-    total = np.zeros(k)
-
-    def note(obs: Mapping[str, np.ndarray]) -> None:
-        nonlocal nn_sum, nn_count, connected, multi
-        active = obs["active"] > 0.5
-        if record:
-            frames.append((obs["position"], obs["heading"], obs["speed"], active))
-        if active.sum() >= 2:
-            nn = metrics.nearest_neighbour_distances(obs["position"], active)[active]
-            nn_sum += float(nn.sum())
-            nn_count += len(nn)
-            multi += 1
-            connected += metrics.is_connected(obs["position"][active], COHESION_RADIUS)
-
-    note(ts.observation)
+    task = env.task
+    meter = EpisodeMeter(task.config.num_uavs, task.config.reward.too_far, record)
+    meter.observe(ts.observation)
     if on_step is not None:
         on_step(env)
     while not ts.last():
         ts = env.step(policy(ts.observation))
-        total += ts.reward
-        terms += task.reward_term_totals()
-        if record:
-            step_rewards.append(ts.reward)
-        note(ts.observation)
+        meter.step(ts.observation, ts.reward, task.reward_term_totals())
         if on_step is not None:
             on_step(env)
     outcome = task.outcome()
-    arrival = outcome.finish_step[outcome.arrived]
-    result = EpisodeResult(
-        seed=seed, num_uavs=k, success=outcome.success, arrived=int(outcome.arrived.sum()),
-        crashed=int(outcome.crashed.sum()), collided=int(outcome.collided.sum()),
-        steps=int(task.step_count), mean_arrival_time=float(arrival.mean()) if len(arrival)
-        else float("nan"), mean_nn_distance=nn_sum / nn_count if nn_count else float("nan"),
-        cohesion=connected / multi if multi else float("nan"), mean_return=float(total.mean()),
-        term_returns={n: float(v / k) for n, v in zip(rewards.TERMS, terms, strict=True)},
-    )
-    if not record:
-        return result, None
-    pos, head, speed, act = (np.stack(x) for x in zip(*frames, strict=True))
-    recording = Recording(pos, head, speed, act, np.array(step_rewards).reshape(-1, k),
-                          physics.buildings(), physics.target_position(),
-                          task.arrival_radius, task.config.uav.altitude, seed,
-                          task.config.protocol)
-    return result, recording
+    result = meter.result(outcome, task.step_count, seed)
+    return result, meter.recording(env, outcome, seed) if record else None

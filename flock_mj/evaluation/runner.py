@@ -4,19 +4,20 @@ flocking metrics.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import multiprocessing as mp
-import os
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
-from flock_mj.config import to_dict
+from flock_mj.config import check_int, to_dict
 from flock_mj.env import suite
 from flock_mj.env.suite import FlockEnvironment
 from flock_mj.env.task import TaskConfig
+from flock_mj.errors import ConfigError
 from flock_mj.evaluation import metrics
 from flock_mj.evaluation.rollout import EpisodeResult, run_episode
 
@@ -44,7 +45,7 @@ class Cell:
     mean_nn_distance: float
     """Mean nearest-neighbour distance while flying, metres."""
     cohesion: float
-    """Mean fraction of steps with a connected 50 m proximity graph."""
+    """Mean fraction of steps with a connected proximity graph of the task's too_far radius."""
     mean_return: float
     seeds: tuple[int, int]
     """First and last seed used."""
@@ -79,24 +80,42 @@ def policy_env(policy: str, task: str = "navigate", num_uavs: int = 7,
     return suite.load(task, kwargs)
 
 
-def _run_chunk(job: tuple[str, str, dict[str, Any], list[int]]) -> list[dict[str, Any]]:
+Job = tuple[str, str, dict[str, Any], list[int]]
+"""(policy spec, task name, task kwargs without "random", city seeds): one unit of work."""
+
+
+def run_chunk(job: Job) -> list[dict[str, Any]]:
+    """Runs `job`'s policy once on each of its seeds; the same in any process or machine.
+
+    Every episode starts from a fresh copy of the policy as loaded, so a policy with state (the
+    random controller's generator) gives each seed the same result whatever the chunking.
+
+    Args:
+        job: (policy spec for `flock_mj.load_policy`, task name, task kwargs, seeds); the
+            policy is loaded here, so the job pickles small.
+
+    Returns:
+        One `EpisodeResult` as a dict per seed, in seed order.
+    """
     from flock_mj.policies import load_policy
 
     policy_name, task_name, task, seeds = job
-    policy = load_policy(policy_name)
+    loaded = load_policy(policy_name)
     out = []
     for seed in seeds:
         env = suite.load(task_name, {**task, "random": seed})
-        result, _ = run_episode(env, policy, seed=seed)
+        result, _ = run_episode(env, copy.deepcopy(loaded), seed=seed)
         out.append(dataclasses.asdict(result))
     return out
 
 
 def summarise(policy: str, protocol: str, results: Sequence[EpisodeResult | dict[str, Any]]
               ) -> Cell:
-    """Aggregates episode results into a Cell."""
+    """Aggregates episode results (of one flock size) into a Cell."""
     rows = [r if isinstance(r, dict) else dataclasses.asdict(r) for r in results]
     n = len(rows)
+    if n == 0:
+        raise ConfigError(f"no episode results to summarise for {policy!r}")
     k = int(rows[0]["num_uavs"])
     wins = sum(bool(r["success"]) for r in rows)
 
@@ -110,6 +129,42 @@ def summarise(policy: str, protocol: str, results: Sequence[EpisodeResult | dict
                 sum(r["collided"] for r in rows) / (n * k),
                 mean("mean_arrival_time"), mean("mean_nn_distance"), mean("cohesion"),
                 mean("mean_return"), (min(seeds), max(seeds)))
+
+
+def evaluation_jobs(
+    policy: str, sizes: Iterable[int], protocols: Iterable[str] | None, episodes: int,
+    task_name: str = "navigate", seed_start: int = EVAL_SEED_START, chunk: int = 10,
+) -> tuple[list[Job], list[tuple[int, str]]]:
+    """The jobs of `evaluate` (for `run_chunk` on any executor) and each job's (K, protocol).
+
+    Raises:
+        ConfigError: episodes or chunk below 1, or no flock size.
+    """
+    sizes = list(sizes)
+    check_int("evaluate", "episodes", episodes, 1)
+    check_int("evaluate", "chunk", chunk, 1)
+    if not sizes:
+        raise ConfigError("evaluate.sizes is empty; give at least one flock size")
+    base = policy_task(policy)
+    protocols = list(protocols) if protocols is not None else [base.get("protocol", "I")]
+    seeds = list(range(seed_start, seed_start + episodes))
+    jobs, keys = [], []
+    for k in sizes:
+        for protocol in protocols:
+            task = {**base, "num_uavs": k, "protocol": protocol}
+            for i in range(0, episodes, chunk):
+                jobs.append((policy, task_name, task, seeds[i:i + chunk]))
+                keys.append((k, protocol))
+    return jobs, keys
+
+
+def collect(policy: str, keys: Sequence[tuple[int, str]], outputs: Iterable[list[dict[str, Any]]]
+            ) -> list[Cell]:
+    """Cells from `run_chunk` outputs, given in the order of their jobs' `keys`."""
+    results: dict[tuple[int, str], list[dict[str, Any]]] = {key: [] for key in keys}
+    for key, rows in zip(keys, outputs, strict=True):
+        results[key] += rows
+    return [summarise(policy, p, results[(k, p)]) for (k, p) in results]
 
 
 def evaluate(
@@ -131,60 +186,45 @@ def evaluate(
         protocols: observation protocols; default: the one the policy was trained with.
         episodes: episodes per cell; cell seeds are seed_start .. seed_start + episodes - 1, the
             same cities for every cell and every policy.
-        workers: processes (one per core).
+        workers: processes (one per core); the cells do not depend on it.
+        chunk: episodes per job.
+
+    Raises:
+        ConfigError: episodes, chunk or workers below 1, or no flock size.
     """
-    base = policy_task(policy)
-    protocols = list(protocols) if protocols is not None else [base.get("protocol", "I")]
-    jobs, keys = [], []
-    for k in sizes:
-        for protocol in protocols:
-            task = {**base, "num_uavs": k, "protocol": protocol}
-            seeds = list(range(seed_start, seed_start + episodes))
-            for i in range(0, episodes, chunk):
-                jobs.append((policy, task_name, task, seeds[i:i + chunk]))
-                keys.append((k, protocol))
-    results: dict[tuple[int, str], list[dict[str, Any]]] = {key: [] for key in keys}
-    for key, rows in zip(keys, _map(jobs, workers, progress, f"eval {policy}"), strict=True):
-        results[key] += rows
-    return [summarise(policy, p, results[(k, p)]) for (k, p) in dict.fromkeys(keys)]
+    check_int("evaluate", "workers", workers, 1)
+    jobs, keys = evaluation_jobs(policy, sizes, protocols, episodes, task_name, seed_start, chunk)
+    return collect(policy, keys, _map(jobs, workers, progress, f"eval {policy}"))
 
 
-def _map(jobs: list[Any], workers: int, progress: bool, label: str) -> list[Any]:
-    """Runs `_run_chunk` over jobs in order, in `workers` spawned processes."""
+def _map(jobs: list[Job], workers: int, progress: bool, label: str) -> list[Any]:
+    """Runs `run_chunk` over jobs in order, in `workers` spawned processes (1: in this one)."""
     from tqdm import tqdm
 
     bar = tqdm(total=len(jobs), desc=label, unit="chunk", disable=not progress)
-    if workers <= 1:
-        out = []
+    out = []
+    if workers == 1:
         for job in jobs:
-            out.append(_run_chunk(job))
+            out.append(run_chunk(job))
             bar.update(1)
-        bar.close()
-        return out
-    # One process per core, each single-threaded: BLAS and torch thread pools inside every
-    # worker only fight each other (small-matrix inference ran 50x slower that way).
-    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-    os.environ.update({k: "1" for k in _THREAD_VARS})
-    try:
-        with mp.get_context("spawn").Pool(workers, initializer=_single_thread) as pool:
-            out = []
-            for rows in pool.imap(_run_chunk, jobs):
+    else:
+        with mp.get_context("spawn").Pool(workers, initializer=single_thread) as pool:
+            for rows in pool.imap(run_chunk, jobs):
                 out.append(rows)
                 bar.update(1)
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
     bar.close()
     return out
 
 
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+def single_thread() -> None:
+    """Worker initializer: one thread for torch and for every BLAS/OpenMP pool in the process.
 
-
-def _single_thread() -> None:
+    One process per core, each single-threaded: thread pools inside every worker only fight
+    each other (small-matrix inference ran 50x slower that way). threadpoolctl limits the pools
+    already loaded, so torch is imported first.
+    """
     import torch
+    from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)
+    threadpool_limits(limits=1)

@@ -14,6 +14,8 @@ DEMO_SEED = EVAL_SEED_START + 200
 
 @dataclasses.dataclass(frozen=True)
 class DemoFiles:
+    """Where `run_demo` wrote its outputs."""
+
     video: Path
     recording: Path
     figure: Path
@@ -33,7 +35,8 @@ def run_demo(out_dir: str | Path = "out/demo", policy: str = "protocol1", num_ua
     start = time.perf_counter()
     env = policy_env(policy, num_uavs=num_uavs, seed=seed)
     result, recording = render_episode(env, load_policy(policy), files.video, camera="both",
-                                       width=width, height=height, show_rays=rays, seed=seed)
+                                       width=width, height=height, show_rays=rays, seed=seed,
+                                       label=policy)
     recording.save(files.recording)
     plot_fig2(recording, files.figure,
               title=f"{policy}, {num_uavs} UAVs, Protocol {recording.protocol}, seed {seed}")
@@ -42,7 +45,8 @@ def run_demo(out_dir: str | Path = "out/demo", policy: str = "protocol1", num_ua
     print(f"  arrived {result.arrived}/{num_uavs}, crashed {result.crashed} "
           f"({result.collided} into another UAV), mean arrival step "
           f"{result.mean_arrival_time:.0f}, mean nearest-neighbour distance "
-          f"{result.mean_nn_distance:.1f} m, 50 m-graph connected {100 * result.cohesion:.0f}% "
+          f"{result.mean_nn_distance:.1f} m, {env.task.config.reward.too_far:g} m-graph connected "
+          f"{100 * result.cohesion:.0f}% "
           "of steps")
     print(f"  video     {files.video}\n  recording {files.recording}\n  figure    {files.figure}")
     print(f"  took {time.perf_counter() - start:.0f} s")

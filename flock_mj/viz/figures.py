@@ -18,7 +18,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from flock_mj.env.mjcf import SHORT_RGBA, TALL_RGBA, UAV_COLOURS
+from flock_mj.env.mjcf import SHORT_RGBA, TALL_RGBA, uav_colour
+from flock_mj.evaluation import metrics
 from flock_mj.evaluation.rollout import Recording
 from flock_mj.evaluation.runner import Cell
 
@@ -29,10 +30,6 @@ TRAINING_COLUMNS = (
 """Log columns plotted first, in this order; any other numeric column follows."""
 NOT_PLOTTED = ("episode", "total_steps", "updates", "wall_s", "updates_per_s")
 """Bookkeeping columns of log.csv that are not training curves."""
-
-
-def _colour(k: int) -> tuple[float, float, float]:
-    return UAV_COLOURS[k % len(UAV_COLOURS)]
 
 
 def _rgba(text: str) -> tuple[float, ...]:
@@ -52,13 +49,8 @@ def _save(fig: Figure, path: str | Path | None) -> Figure:
 def nearest_neighbour_series(rec: Recording) -> np.ndarray:
     """(T+1, K) metres from each flying UAV to its nearest other flying UAV; nan where the UAV
     does not fly or no other UAV does (Fig. 2 b)."""
-    rel = rec.positions[:, :, None, :] - rec.positions[:, None, :, :]
-    dist = np.hypot(rel[..., 0], rel[..., 1])
-    both = rec.active[:, :, None] & rec.active[:, None, :]
-    k = rec.positions.shape[1]
-    both &= ~np.eye(k, dtype=bool)[None]
-    nn = np.where(both, dist, np.inf).min(axis=2)
-    return np.where(np.isfinite(nn), nn, np.nan)
+    nn = metrics.nearest_neighbour_distances(rec.positions, rec.active)
+    return np.where(rec.active & np.isfinite(nn), nn, np.nan)
 
 
 def speed_series(rec: Recording) -> np.ndarray:
@@ -73,24 +65,14 @@ def heading_series(rec: Recording) -> np.ndarray:
 
 def flown_paths(rec: Recording) -> list[np.ndarray]:
     """Per UAV, its (n_k, 2) positions from the start up to and including where it finished."""
-    paths = []
-    for k in range(rec.positions.shape[1]):
-        stopped = np.flatnonzero(~rec.active[:, k])
-        end = stopped[0] + 1 if len(stopped) else len(rec.positions)
-        paths.append(rec.positions[:end, k])
-    return paths
+    ends = [int(f) + 1 if f >= 0 else len(rec.positions) for f in rec.finish_step]
+    return [rec.positions[:end, k] for k, end in enumerate(ends)]
 
 
 def outcomes(rec: Recording) -> list[str]:
-    """Per UAV: "arrived" (finished inside the target disc), "crashed" or "flying"."""
-    out = []
-    for k, path in enumerate(flown_paths(rec)):
-        if rec.active[-1, k]:
-            out.append("flying")
-        else:
-            near = np.hypot(*(path[-1] - rec.target)) <= rec.arrival_radius + 1e-6
-            out.append("arrived" if near else "crashed")
-    return out
+    """Per UAV, from the recorded outcome: "arrived", "crashed" or "flying" (at the end)."""
+    return ["arrived" if a else "crashed" if c else "flying"
+            for a, c in zip(rec.arrived, rec.crashed, strict=True)]
 
 
 def moving_average(values: np.ndarray, window: int) -> np.ndarray:
@@ -138,8 +120,8 @@ def draw_top_view(ax: Axes, rec: Recording, title: str | None = None) -> None:
     ax.add_patch(Circle(tuple(rec.target), rec.arrival_radius, color=(0.1, 0.8, 0.2), alpha=0.35,
                         lw=1.5, ec=(0.05, 0.5, 0.1)))
     for k, (path, fate) in enumerate(zip(flown_paths(rec), outcomes(rec), strict=True)):
-        ax.plot(path[:, 0], path[:, 1], color=_colour(k), lw=1.4, label=f"UAV {k}")
-        ax.plot(*path[0], "o", color=_colour(k), ms=5, mec="k", mew=0.5)
+        ax.plot(path[:, 0], path[:, 1], color=uav_colour(k), lw=1.4, label=f"UAV {k}")
+        ax.plot(*path[0], "o", color=uav_colour(k), ms=5, mec="k", mew=0.5)
         if fate == "crashed":
             ax.plot(*path[-1], "x", color="k", ms=7, mew=2)
     # Everything drawn, squared up (the recording does not hold the city's side).
@@ -166,7 +148,7 @@ def _series(ax: Axes, values: np.ndarray, ylabel: str, title: str, wrap: float |
         if wrap is not None:  # no vertical line where a heading wraps from 359 to 0 degrees
             jump = np.abs(np.diff(v)) > wrap / 2
             v[1:][jump] = np.nan
-        ax.plot(t, v, color=_colour(k), lw=1.2, label=f"UAV {k}")
+        ax.plot(t, v, color=uav_colour(k), lw=1.2, label=f"UAV {k}")
     ax.set_xlabel("step (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -241,12 +223,11 @@ def plot_training_curves(logs: Sequence[str | Path], path: str | Path | None = N
     return _save(fig, path)
 
 
-def plot_success(cells: Sequence[Cell], path: Path) -> None:
+def plot_success(cells: Sequence[Cell], path: str | Path | None = None) -> Figure:
     """Success rate against flock size, one line per policy, with 95% Wilson intervals."""
     from matplotlib.ticker import ScalarFormatter
 
-    fig = Figure(figsize=(6.4, 4.0), dpi=110)
-    FigureCanvasAgg(fig)
+    fig = Figure(figsize=(6.4, 4.0), dpi=110, layout="constrained")
     ax = fig.add_subplot()
     for policy in dict.fromkeys(c.policy for c in cells):
         mine = sorted((c for c in cells if c.policy == policy), key=lambda c: c.num_uavs)
@@ -264,5 +245,4 @@ def plot_success(cells: Sequence[Cell], path: Path) -> None:
     ax.set_ylim(-3, 103)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
+    return _save(fig, path)

@@ -1,17 +1,19 @@
 """Offscreen OpenGL backend selection for MuJoCo (EGL, then OSMesa); scripts call it first.
 
-MuJoCo (and dm_control) fix their GL backend when first imported, from the `MUJOCO_GL`
-environment variable, and `import flock_mj` imports MuJoCo with `MUJOCO_GL=egl` unless it is set.
-A script that renders therefore starts with::
+MuJoCo and dm_control fix their GL backend when first imported, from the `MUJOCO_GL`
+environment variable (unset: GLFW, which needs a display). A script that renders therefore
+starts with::
 
     from flock_mj.viz.gl import select_backend
     select_backend()          # before anything renders
 
 `select_backend` honours a `MUJOCO_GL` the user set; otherwise it probes EGL, then OSMesa, each in
-a subprocess (a probe that crashes cannot take the caller down). If the backend it picks is not the
-one this process has already loaded, it re-executes the script with `MUJOCO_GL` set (the only way
-to switch: PyOpenGL fixes its platform once per process). This module imports neither MuJoCo nor
-any other part of flock_mj, so that it stays cheap and safe to import.
+a subprocess (a probe that crashes cannot take the caller down). If MuJoCo or dm_control is
+already loaded with another backend (importing `flock_mj` loads both), it re-executes the script
+with `MUJOCO_GL` set (the only way to switch: PyOpenGL fixes its platform once per process); the
+re-executed process trusts its parent's probe and never re-executes again. This module itself
+imports neither MuJoCo nor any other part of flock_mj. The probing is kept hand-written: no
+library picks a working headless GL platform for MuJoCo.
 """
 
 from __future__ import annotations
@@ -30,8 +32,8 @@ INSTALL_HINTS = {
 }
 """What to install for each backend; quoted in `RenderBackendError` messages."""
 
-DEFAULT_BACKEND = "egl"
-"""What flock_mj/__init__.py puts in MUJOCO_GL when it is unset."""
+CHECKED_VARIABLE = "FLOCK_MJ_GL_CHECKED"
+"""Set, for a re-executed script only, to the backend its parent process probed."""
 
 _PROBE = """
 import mujoco
@@ -103,50 +105,59 @@ def choose_backend(requested: str | None = None) -> str:
 
 
 def requested_backend() -> str | None:
-    """The MUJOCO_GL the user set, or None if unset or only defaulted by `import flock_mj`.
+    """The MUJOCO_GL the user set (lower case), or None if unset or empty."""
+    value = os.environ.get("MUJOCO_GL", "").lower().strip()
+    return value or None
 
-    flock_mj's default ("egl") is told apart from a user's choice by the environment the process
-    started with (/proc/self/environ on Linux).
+
+def loaded_backends() -> set[str]:
+    """The GL backends MuJoCo and dm_control fixed in this process when they were imported.
+
+    Read from MuJoCo's `GLContext` class ("egl", "osmesa", "glfw", ...; "unavailable" if its
+    backend failed to load) and dm_control's `_render.BACKEND` ("disabled" if None); empty if
+    neither is loaded.
     """
-    value = os.environ.get("MUJOCO_GL")
-    if value is None or value.lower().strip() != DEFAULT_BACKEND:
-        return value
-    return value if _in_initial_environment("MUJOCO_GL") else None
-
-
-def _in_initial_environment(name: str) -> bool:
-    try:
-        with open("/proc/self/environ", "rb") as f:
-            entries = f.read().split(b"\0")
-    except OSError:
-        return True  # cannot tell: treat it as the user's choice
-    return any(entry.startswith(name.encode() + b"=") for entry in entries)
+    found = set()
+    for name in ("mujoco.rendering.classic.gl_context", "mujoco.gl_context"):
+        module = sys.modules.get(name)
+        if module is not None:
+            context = getattr(module, "GLContext", None)
+            where = getattr(context, "__module__", "") if context is not None else ""
+            found.add(where.rsplit(".", 1)[-1] if where.count(".") == 1 else "unavailable")
+            break
+    dm_render = sys.modules.get("dm_control._render")
+    if dm_render is not None:
+        found.add(str(getattr(dm_render, "BACKEND", None) or "disabled").lower())
+    return found
 
 
 def select_backend(*, reexec: bool = True) -> str:
     """Picks the offscreen GL backend for this process; call it first in a rendering script.
 
     Args:
-        reexec: if MuJoCo is already loaded with another backend, re-execute the script
-            (`sys.orig_argv`) with MUJOCO_GL set to the choice; if False, raise instead.
+        reexec: if MuJoCo or dm_control is already loaded with another backend, re-execute the
+            script (`sys.orig_argv`) with MUJOCO_GL set to the choice; if False, raise instead.
 
     Returns:
         "egl" or "osmesa" (or whatever MUJOCO_GL asked for), now set in `os.environ`.
 
     Raises:
-        RenderBackendError: no backend works (the message says what to install), or MuJoCo is
-            loaded with another backend and `reexec` is False.
+        RenderBackendError: no backend works (the message says what to install), or a library
+            is loaded with another backend and `reexec` is False (or this process is already
+            the re-executed one).
     """
-    chosen = choose_backend(requested_backend())
-    loaded = os.environ.get("MUJOCO_GL") if "mujoco" in sys.modules else None
-    if loaded is None or loaded.lower().strip() == chosen:
+    checked = os.environ.pop(CHECKED_VARIABLE, None)
+    requested = requested_backend()
+    chosen = requested if checked and requested == checked else choose_backend(requested)
+    loaded = loaded_backends()
+    if loaded <= {chosen}:
         os.environ["MUJOCO_GL"] = chosen
         return chosen
-    if not reexec:
+    if not reexec or checked:
         raise RenderBackendError(
-            f"mujoco was imported with MUJOCO_GL={loaded}, but only {chosen} works here; "
-            f"start the process with MUJOCO_GL={chosen}")
-    env = dict(os.environ, MUJOCO_GL=chosen)
+            f"mujoco / dm_control were imported with the {sorted(loaded)} GL backend, but "
+            f"{chosen} is the one that works here; start the process with MUJOCO_GL={chosen}")
+    env = dict(os.environ, MUJOCO_GL=chosen, **{CHECKED_VARIABLE: chosen})
     env.pop("PYOPENGL_PLATFORM", None)
     sys.stdout.flush()
     sys.stderr.flush()

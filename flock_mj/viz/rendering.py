@@ -1,16 +1,19 @@
-"""Episode videos: top-down and follow views with UAV markers, trails and rangefinder rays, as MP4.
+"""Episode videos: top-down and follow views with UAV markers, trails, rangefinder rays and a
+caption (step, flying / arrived / crashed counts, policy name), as MP4.
 
 The GL backend is fixed when MuJoCo is first imported; scripts call
 `flock_mj.viz.gl.select_backend()` first (see that module). Overlays are extra geoms written
-into `mujoco.Renderer.scene` after `update_scene`. Each view has its own Renderer; trail segments never change once drawn, and
-`update_scene` leaves the scene beyond its own geoms alone, so each frame writes only the new and
-the moving geoms (Python's per-geom cost, ~5 µs, would otherwise dominate long episodes).
+into `mujoco.Renderer.scene` after `update_scene`. Each view has its own Renderer; trail
+segments never change once drawn, and `update_scene` leaves the scene beyond its own geoms
+alone, so each frame writes only the new and the moving geoms (Python's per-geom cost, ~5 µs,
+would otherwise dominate long episodes). The caption is drawn into the pixels with numpy
+(`flock_mj.viz.caption`).
 """
 
 from __future__ import annotations
 
 import math
-import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,115 +22,44 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from flock_mj.env.mjcf import UAV_COLOURS
 from flock_mj.env.physics import FlockPhysics
-from flock_mj.env.suite import FlockEnvironment
+from flock_mj.env.suite import TIME_LIMIT, FlockEnvironment
+from flock_mj.env.task import Outcome
 from flock_mj.errors import ConfigError
 from flock_mj.evaluation.rollout import EpisodeResult, Policy, Recording, run_episode
-from flock_mj.viz.gl import INSTALL_HINTS, RenderBackendError
+from flock_mj.viz.caption import draw_caption
+from flock_mj.viz.markers import (
+    MARKER_MIN_PX,
+    MARKER_RADIUS,
+    follow_markers,
+    ray_segments,
+    top_markers,
+)
+from flock_mj.viz.views import TopCamera, View, apply_view_settings, line, uav_rgba
 
 CAMERAS = ("both", "top", "follow")
 """`camera` choices: "both" puts top (left) and follow (right) side by side."""
-MARKER_RADIUS = 12.0
-"""Top view: each UAV is a flat disc of this radius (m) in its colour; a UAV site is only ~5 m."""
-MARKER_MIN_PX = 4.0
-"""... and of at least this many pixels, so that small videos still show the UAVs."""
-FOLLOW_MARKER_RADIUS = 2.5
-"""Follow view: a small sphere over each UAV (the camera is ~430 m away)."""
 TRAIL_WIDTH_PX = 2.0
 RAY_WIDTH_PX = 1.0
-TICK_WIDTH_PX = 1.0
-"""A dark tick from each UAV's centre along its heading."""
 MAX_TRAIL_GEOMS = 20_000
 """Trails are thinned to every n-th step so that all UAVs' trails fit in this many segments."""
-RAY_HIT_RGBA = (1.0, 0.15, 0.1, 0.9)
-RAY_MISS_RGBA = (1.0, 1.0, 1.0, 0.3)
-_LINE, _CYLINDER, _SPHERE, _BOX, _PLANE = (
-    mujoco.mjtGeom.mjGEOM_LINE, mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_SPHERE,
-    mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_PLANE)
-_EYE = np.eye(3).ravel()
-_ZERO = np.zeros(3)
-
-
-def _apply_view_settings(m: Any) -> None:
-    """Rendering-only fixes to the compiled model, applied before the GL context is made.
-
-    MuJoCo 4.0.1 draws cylinders without their caps at numstacks=1 (buildings look hollow from
-    above and flat disc markers vanish), so at least 2 stacks. The MJCF's lights sum to ~1.6x on
-    an upward face, which washes every roof out to white; these sum to ~1.0 on roofs and markers,
-    so top-down colours are the true ones, and leave walls darker for depth.
-    """
-    m.vis.quality.numstacks = max(int(m.vis.quality.numstacks), 2)
-    m.vis.headlight.ambient[:] = 0.3
-    m.vis.headlight.diffuse[:] = 0.3
-    m.light_diffuse[:] = 0.4
-
-
-def _rgba(k: int, alpha: float = 1.0) -> np.ndarray:
-    return np.array([*UAV_COLOURS[k % len(UAV_COLOURS)], alpha], np.float32)
-
-
-def _line(geom: Any, a: np.ndarray, b: np.ndarray, width: float, rgba: np.ndarray) -> None:
-    mujoco.mjv_initGeom(geom, _LINE, _ZERO, _ZERO, _EYE, rgba)
-    mujoco.mjv_connector(geom, _LINE, width, np.asarray(a, float), np.asarray(b, float))
-
-
-class _View:
-    """One camera with its own Renderer, so that its overlay geoms persist between frames."""
-
-    def __init__(self, model: Any, camera: str, width: int, height: int, max_geom: int):
-        self.camera = camera
-        try:
-            self.renderer = mujoco.Renderer(model, height, width, max_geom=max_geom)
-        except ValueError:
-            raise
-        except Exception as e:  # GL context and loader failures surface as assorted types
-            raise RenderBackendError(
-                f"cannot create an OpenGL context (MUJOCO_GL="
-                f"{os.environ.get('MUJOCO_GL', '<unset>')}): {e}. "
-                f"{'; '.join(INSTALL_HINTS.values())}; see flock_mj.viz.gl.select_backend") from e
-        self.geoms = self.renderer.scene.geoms  # a tuple of maxgeom wrappers: build it once
-        self.buffer = np.empty((height, width, 3), np.uint8)
-        self.base = -1  # scene.ngeom after update_scene when the trail was last written
-        self.written = 0  # trail segments already in the scene
-        self._ground_index = 0
-
-    def ground_as_box(self, model: Any, ground: int) -> None:
-        """Redraws the ground plane, in the scene only, as a thin box with the same material.
-
-        llvmpipe spends ~3/4 of a top-down frame on MuJoCo's plane (~50 ms vs ~12 ms of CPU at
-        640x480, same look), so the scene's plane becomes a box of the plane's extent.
-        """
-        geoms, n = self.geoms, self.renderer.scene.ngeom
-        i = self._ground_index
-        if not (i < n and geoms[i].type == _PLANE and geoms[i].objid == ground):
-            found = [j for j in range(n) if geoms[j].type == _PLANE and geoms[j].objid == ground]
-            if not found:
-                return
-            i = self._ground_index = found[0]
-        g = geoms[i]
-        rgba, matid, texuniform = g.rgba.copy(), g.matid, g.texuniform
-        texrepeat = g.texrepeat.copy()
-        half = model.geom_size[ground]
-        mujoco.mjv_initGeom(g, _BOX, np.array([half[0], half[1], 0.5]),
-                            model.geom_pos[ground] - [0.0, 0.0, 0.5], _EYE, rgba)
-        g.matid, g.texuniform = matid, texuniform
-        g.texrepeat[:] = texrepeat
+DEFAULT_FRAMES = TIME_LIMIT + 1
+"""Frames of an episode at the default time limit: the reset and every step."""
 
 
 class FlockRenderer:
-    """Renders frames of a physics' current state; build it after `env.reset()` (which recompiles).
+    """Renders frames of a physics' current state; build it after `env.reset()`.
 
     Every `frame()` call also extends the trails, so call it once per step. Close it explicitly
     (or use it as a context manager): OSMesa raises at exit otherwise.
 
-    In the top view every overlay is drawn on the camera ray through its true point but lifted
-    above the tallest building, so it lands on the same pixel and no roof can hide it.
+    In the top view every overlay is lifted above the tallest building along its camera ray
+    (`TopCamera`), so it lands on its true pixel and no roof can hide it.
     """
 
     def __init__(self, physics: FlockPhysics, *, camera: str = "both", width: int = 640,
                  height: int = 480, show_rays: bool = False, trail: bool = True,
-                 max_frames: int = 501):
+                 max_frames: int = DEFAULT_FRAMES):
         """Args:
             physics: the environment's physics, already reset.
             camera: one of `CAMERAS`.
@@ -157,24 +89,21 @@ class FlockRenderer:
         self._history: list[np.ndarray] = []  # (K, 3) trail points, every stride-th frame
         self._segments: list[tuple[int, np.ndarray, np.ndarray]] = []  # (uav, from, to)
         self._frame_count = 0
-        top = m.camera("top").id
-        self._top_eye = np.array(m.cam_pos[top], float)  # a world-body camera: world frame
         heights = physics.buildings()[:, 3]
-        self._lift_level = max(self._altitude, float(heights.max()) if len(heights) else 0.0) + 5
-        metres_per_px = (2 * (self._top_eye[2] - self._altitude)
-                         * math.tan(math.radians(m.cam_fovy[top]) / 2) / height)
-        self._top_radius = max(MARKER_RADIUS, MARKER_MIN_PX * metres_per_px)
+        lift = max(self._altitude, float(heights.max()) if len(heights) else 0.0) + 5.0
+        self._top = TopCamera(m, self._altitude, lift, height)
+        self._top_radius = max(MARKER_RADIUS, MARKER_MIN_PX * self._top.metres_per_px)
         self._ground = m.geom("ground").id
         self._option = mujoco.MjvOption()
         self._option.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = 0  # rays are ours
-        _apply_view_settings(m)
+        apply_view_settings(m)
         trail_geoms = k * max_frames // self._stride if trail else 0
-        max_geom = m.ngeom + m.nsite + k * (3 + nr) + trail_geoms + 64
+        max_geom = m.ngeom + m.nsite + k * (5 + nr) + trail_geoms + 64
         names = ("top", "follow") if camera == "both" else (camera,)
-        self._views: list[_View] = []
+        self._views: list[View] = []
         try:
             for name in names:
-                self._views.append(_View(m, name, width, height, max_geom))
+                self._views.append(View(m, name, width, height, max_geom))
         except Exception:
             self.close()
             raise
@@ -184,8 +113,13 @@ class FlockRenderer:
         """(height, width, 3) of the frames `frame()` returns."""
         return (self._height, self._width * len(self._views), 3)
 
-    def frame(self) -> np.ndarray:
-        """Advances the trails to the current state and renders it: uint8 `shape`."""
+    def frame(self, caption: Sequence[str] = ()) -> np.ndarray:
+        """Advances the trails to the current state and renders it: uint8 `shape`.
+
+        Args:
+            caption: text lines drawn at the top-left (of the follow view in "both", where the
+                sky is, so that no part of the city is hidden); see `episode_caption`.
+        """
         ph = self._physics
         pos = np.column_stack([ph.uav_positions(), np.full(self._k, self._altitude)])
         active = ph.uav_active()
@@ -197,19 +131,20 @@ class FlockRenderer:
                                   else pos[:, :2].mean(axis=0))
         mujoco.mj_camlight(self._m, self._d)  # camera poses: neither sense() nor reset sets them
         headings = ph.uav_headings()
-        rays = self._ray_segments() if self._show_rays else None
+        rays = ray_segments(ph, self._d, self._rf_sites) if self._show_rays else None
         for view in self._views:
             view.renderer.update_scene(self._d, camera=view.camera, scene_option=self._option)
             view.ground_as_box(self._m, self._ground)
             self._draw(view, pos, headings, active, rays)
             view.renderer.render(out=view.buffer)
         if len(self._views) == 1:
-            return self._views[0].buffer.copy()
-        return np.concatenate([v.buffer for v in self._views], axis=1)
+            return draw_caption(self._views[0].buffer.copy(), caption)
+        image = np.concatenate([v.buffer for v in self._views], axis=1)
+        return draw_caption(image, caption, corner=(0, self._width))  # over the follow view's sky
 
     def close(self) -> None:
         for view in self._views:
-            view.renderer.close()
+            view.close()
         self._views = []
 
     def __enter__(self) -> FlockRenderer:
@@ -227,80 +162,87 @@ class FlockRenderer:
                 self._segments.append((int(u), prev[u], pos[u]))
         self._history.append(pos)
 
-    def _lift(self, p: np.ndarray, dz: float) -> tuple[np.ndarray, np.ndarray]:
-        """Top view: the point on the camera ray through `p` at the overlay level + dz, and the
-        factor by which lengths there shrink to keep their size in pixels."""
-        eye = self._top_eye
-        scale = (eye[2] - (self._lift_level + dz)) / (eye[2] - p[..., 2])
-        return eye + (p - eye) * scale[..., None], scale
-
     def _place(self, top: bool, p: np.ndarray, dz: float) -> np.ndarray:
-        return self._lift(p, dz)[0] if top else p + np.array([0.0, 0.0, dz])
+        return self._top.lift(p, dz)[0] if top else p + np.array([0.0, 0.0, dz])
 
-    def _draw(self, view: _View, pos: np.ndarray, headings: np.ndarray, active: np.ndarray,
+    def _draw(self, view: View, pos: np.ndarray, headings: np.ndarray, active: np.ndarray,
               rays: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> None:
-        scene, geoms, k = view.renderer.scene, view.geoms, self._k
+        scene = view.renderer.scene
         top = view.camera == "top"
         i = scene.ngeom
         if i != view.base:  # a different scene layout: every trail segment is rewritten
             view.base, view.written = i, 0
-        centre, scale = self._lift(pos, 1.0) if top else (pos + np.array([0.0, 0.0, 3.5]),
-                                                               np.ones(k))
-        radius = self._top_radius if top else FOLLOW_MARKER_RADIUS
-        tip = self._place(top, pos + np.column_stack(
-            [np.cos(headings), np.sin(headings), np.zeros(k)]) * 1.8 * radius, 1.5)
-        base_tick = self._place(top, pos, 1.5)
-        last = self._history[-1] if self._history else pos
-        for u in range(k):
-            alpha = 1.0 if active[u] else 0.4
-            r = radius * scale[u]
-            mujoco.mjv_initGeom(geoms[i], _CYLINDER if top else _SPHERE,
-                                np.array([r, 0.3, 0.0]) if top else np.full(3, r), centre[u],
-                                _EYE, _rgba(u, alpha))
-            geoms[i].specular = 0.0  # true colours: the sun's highlight would add ~18/255
-            i += 1
-            if top:
-                _line(geoms[i], base_tick[u], tip[u], TICK_WIDTH_PX,
-                      np.array([0.15, 0.15, 0.15, 0.8 * alpha], np.float32))
-                i += 1
+        i = (top_markers(view.geoms, i, self._top, self._top_radius, pos, headings, active)
+             if top else follow_markers(view.geoms, i, pos, active))
         if self._trail:
+            last = self._history[-1] if self._history else pos
             a, b = self._place(top, last, 0.0), self._place(top, pos, 0.0)
-            for u in range(k):
-                _line(geoms[i], a[u], b[u], TRAIL_WIDTH_PX, _rgba(u))
+            for u in range(self._k):
+                line(view.geoms[i], a[u], b[u], TRAIL_WIDTH_PX, uav_rgba(u))
                 i += 1
         if rays is not None:
             starts, ends, colours = rays
             a, b = self._place(top, starts, 0.5), self._place(top, ends, 0.5)
             for j in range(len(a)):
-                _line(geoms[i], a[j], b[j], RAY_WIDTH_PX, colours[j])
+                line(view.geoms[i], a[j], b[j], RAY_WIDTH_PX, colours[j])
                 i += 1
-        fits = min(len(self._segments), len(geoms) - i)  # more frames than max_frames: cut
+        fits = min(len(self._segments), len(view.geoms) - i)  # more frames than max_frames: cut
         for s in range(view.written, fits):
             u, p, q = self._segments[s]
-            _line(geoms[i + s], self._place(top, p, 0.0), self._place(top, q, 0.0),
-                  TRAIL_WIDTH_PX, _rgba(u))
+            line(view.geoms[i + s], self._place(top, p, 0.0), self._place(top, q, 0.0),
+                 TRAIL_WIDTH_PX, uav_rgba(u))
         view.written = max(view.written, fits)
         scene.ngeom = i + view.written
 
-    def _ray_segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(K*R, 3) starts, (K*R, 3) ends and (K*R, 4) colours of every rangefinder ray."""
-        ph = self._physics
-        ranges, raw = ph.rangefinders(), ph.raw_rangefinders()
-        hits = (raw >= 0.0) & (raw < ph.uav_config.rangefinder_range)  # a clamped far hit: miss
-        starts = self._d.site_xpos[self._rf_sites]  # (K, R, 3)
-        dirs = self._d.site_xmat[self._rf_sites].reshape(*self._rf_sites.shape, 3, 3)[..., 2]
-        ends = starts + dirs * ranges[..., None]
-        colours = np.where(hits[..., None], np.array(RAY_HIT_RGBA, np.float32),
-                           np.array(RAY_MISS_RGBA, np.float32))
-        colours[~ph.uav_active()] = 0.0  # hidden
-        return (starts.reshape(-1, 3), ends.reshape(-1, 3),
-                colours.reshape(-1, 4).astype(np.float32))
+
+def episode_caption(step: int, step_limit: float, outcome: Outcome, label: str = ""
+                    ) -> list[str]:
+    """The two caption lines of a frame: "<label>  step s/limit" and the outcome counts."""
+    arrived, crashed = int(outcome.arrived.sum()), int(outcome.crashed.sum())
+    flying = len(outcome.arrived) - arrived - crashed
+    limit = f"/{int(step_limit)}" if math.isfinite(step_limit) else ""
+    head = f"step {step}{limit}"
+    return [f"{label}  {head}" if label else head,
+            f"flying {flying}  arrived {arrived}  crashed {crashed}"]
+
+
+class _VideoSink:
+    """run_episode's on_step hook: renders each step and appends it to the MP4."""
+
+    def __init__(self, path: Path, fps: float, frames: int, label: str | None, progress: bool,
+                 renderer_kwargs: dict[str, Any]):
+        self.path, self.fps, self.frames, self.label = path, fps, frames, label
+        self.renderer_kwargs = renderer_kwargs
+        self.renderer: FlockRenderer | None = None
+        self.writer: Any = None
+        self.bar = tqdm(total=frames, unit="frame", desc=path.name, disable=not progress)
+
+    def __call__(self, env: FlockEnvironment) -> None:
+        if self.renderer is None:  # after reset; it checks camera and size before any file
+            self.renderer = FlockRenderer(env.physics, max_frames=self.frames,
+                                          **self.renderer_kwargs)
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.writer = imageio.get_writer(
+                self.path, format="FFMPEG", mode="I", fps=self.fps, codec="libx264", quality=8,
+                macro_block_size=2, ffmpeg_log_level="error")
+        caption = () if self.label is None else episode_caption(
+            env.task.step_count, env.step_limit, env.task.outcome(), self.label)
+        self.writer.append_data(self.renderer.frame(caption))
+        self.bar.update()
+
+    def close(self) -> None:
+        self.bar.close()
+        if self.writer is not None:
+            self.writer.close()
+        if self.renderer is not None:
+            self.renderer.close()
 
 
 def render_episode(
     env: FlockEnvironment, policy: Policy, path: str | Path, *, camera: str = "both",
     width: int = 640, height: int = 480, fps: float = 10.0, max_steps: int | None = None,
     show_rays: bool = False, trail: bool = True, progress: bool = True, seed: int = -1,
+    label: str | None = "",
 ) -> tuple[EpisodeResult, Recording]:
     """Runs one episode of `policy` and writes it as an H.264 MP4, one frame per step.
 
@@ -317,12 +259,13 @@ def render_episode(
         show_rays: draw rangefinder rays; trail: draw each UAV's path so far.
         progress: show a tqdm progress bar.
         seed: reported in the result and the recording only.
+        label: the policy's name in each frame's caption ("": counts only; None: no caption).
 
     Returns:
         The episode's metrics and its recording.
 
     Raises:
-        ConfigError: a bad camera, size, fps or max_steps.
+        ConfigError: a bad camera, size, fps or max_steps (before any file is written).
         RenderBackendError: no OpenGL context (see `flock_mj.viz.gl`).
     """
     if width % 2 or height % 2 or width <= 0 or height <= 0:
@@ -330,33 +273,15 @@ def render_episode(
                           "(H.264 yuv420p)")
     if not fps > 0 or (max_steps is not None and max_steps < 1):
         raise ConfigError(f"need fps > 0 and max_steps >= 1; got fps={fps}, max_steps={max_steps}")
-    if camera not in CAMERAS:
-        raise ConfigError(f"camera = {camera!r}; allowed: {list(CAMERAS)}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     limit = env.step_limit if max_steps is None else min(env.step_limit, max_steps)
-    frames = int(limit) + 1 if math.isfinite(limit) else 501
-    renderer: FlockRenderer | None = None
-    writer = imageio.get_writer(path, format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                quality=8, macro_block_size=2, ffmpeg_log_level="error")
-    bar = tqdm(total=frames, unit="frame", desc=path.name, disable=not progress)
-
-    def on_step(e: FlockEnvironment) -> None:
-        nonlocal renderer
-        if renderer is None:  # after reset: the model is recompiled on every reset
-            renderer = FlockRenderer(e.physics, camera=camera, width=width, height=height,
-                                     show_rays=show_rays, trail=trail, max_frames=frames)
-        writer.append_data(renderer.frame())
-        bar.update()
-
+    frames = int(limit) + 1 if math.isfinite(limit) else DEFAULT_FRAMES
+    sink = _VideoSink(Path(path), fps, frames, label, progress,
+                      {"camera": camera, "width": width, "height": height,
+                       "show_rays": show_rays, "trail": trail})
     try:
         with env.limited_to(max_steps):
-            result, recording = run_episode(env, policy, seed=seed, record=True,
-                                            on_step=on_step)
+            result, recording = run_episode(env, policy, seed=seed, record=True, on_step=sink)
     finally:
-        bar.close()
-        writer.close()
-        if renderer is not None:
-            renderer.close()
+        sink.close()
     assert recording is not None
     return result, recording
