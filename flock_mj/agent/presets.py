@@ -14,11 +14,11 @@ The shipped Protocol I reward pays up to 6, so hovering for 500 steps out-earns 
 PRESETS: dict[str, dict[str, Any]] = {
     "swarm": {
         "episodes": 1500,
-        "flock_sizes": (3, 5, 7, 10, 20, 50),
+        "flock_sizes": (3, 5, 7, 10, 20),
         "task": {"protocol": "I", "num_neighbours": 6, "neighbour_radius": 100.0,
                  "reward": SWARM_REWARD},
         "agent": {"architecture": "deepsets", "hidden": (256, 256), "embed_size": 64,
-                  "replay_size": 200_000, "learning_starts": 5_000},
+                  "replay_size": 100_000, "learning_starts": 5_000},
     },
 }
 """Preset name -> nested TrainConfig values."""

@@ -126,6 +126,7 @@ class SwarmDDPG:
     def update(self, batch: Batch) -> UpdateInfo:
         """One gradient step of critic and actor, then the soft target updates (Table 1)."""
         s, a, r, s2, not_done = batch
+        r, not_done = r.reshape(-1), not_done.reshape(-1)  # (n,) like the critic's output
         with torch.no_grad():
             y = r + self.config.gamma * not_done * self.critic_target(s2, self.actor_target(s2))
         q = self.critic_net(s, a)
@@ -146,7 +147,8 @@ class SwarmDDPG:
         return UpdateInfo(critic_loss.detach(), actor_loss.detach(), q.detach().mean())
 
     def state_dict(self) -> dict[str, object]:
-        return {"actor_net": self.actor_net.state_dict(), "critic_net": self.critic_net.state_dict(),
+        return {"actor_net": self.actor_net.state_dict(),
+                "critic_net": self.critic_net.state_dict(),
                 "actor_target": self.actor_target.state_dict(),
                 "critic_target": self.critic_target.state_dict(),
                 "actor_opt": self.actor_opt.state_dict(),
