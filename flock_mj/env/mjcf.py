@@ -42,6 +42,11 @@ class ModelLayout:
     uav: UavConfig
 
 
+def top_view_extent(side: float) -> float:
+    """Height in metres the orthographic top camera shows: the city with an 8% margin."""
+    return 1.08 * side
+
+
 def _f(x: float) -> str:
     # repr: the shortest text that reads back as the same double, so that a model compiled from
     # this XML holds exactly the geometry that `load_city` writes into a reused one.
@@ -64,21 +69,26 @@ def _header(layout: ModelLayout) -> list[str]:
         "  <visual>",
         '    <global offwidth="1920" offheight="1080" fovy="45"/>',
         '    <quality offsamples="0" numslices="12" numstacks="1" shadowsize="0"/>',
-        '    <map znear="0.0005" zfar="4"/>',
+        '    <map znear="0.0005" zfar="4" haze="0.5"/>',
+        '    <rgba haze="0.88 0.92 0.96 1"/>',
         '    <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0 0 0"/>',
         "  </visual>",
         "  <asset>",
         '    <texture name="grid" type="2d" builtin="checker" rgb1="0.86 0.88 0.84" '
         'rgb2="0.80 0.83 0.78" width="512" height="512"/>',
         '    <material name="ground" texture="grid" texrepeat="14 14"/>',
+        '    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.52 0.68 0.88" '
+        'rgb2="0.88 0.92 0.96" width="64" height="384"/>',
         "  </asset>",
         "  <worldbody>",
         f'    <light name="sun" directional="true" pos="{_f(cx)} {_f(cy)} 2000" '
         'dir="-0.3 -0.2 -1" castshadow="false"/>',
         f'    <geom name="ground" type="plane" pos="{_f(cx)} {_f(cy)} 0" '
         f'size="{_f(side)} {_f(side)} 1" material="ground"/>',
+        # Orthographic: buildings stand straight and trails never cross roofs. Its fovy is the
+        # view's height in metres, which the XML caps below 180; `top_view_extent` sets it.
         f'    <camera name="top" pos="{_f(cx)} {_f(cy)} {_f(top_height)}" xyaxes="1 0 0 0 1 0" '
-        'fovy="45"/>',
+        'projection="orthographic" fovy="179"/>',
     ]
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from dm_control.mujoco import engine
 
 from flock_mj.env.flight import ARRIVED_FLAG, CRASHED_FLAG, FLIGHT_COLUMNS, HEADING, SPEED
-from flock_mj.env.mjcf import HIDDEN_Z, ModelLayout, build_xml
+from flock_mj.env.mjcf import HIDDEN_Z, ModelLayout, build_xml, top_view_extent
 from flock_mj.env.uav import UavConfig
 from flock_mj.env.world import City
 from flock_mj.errors import WorldError
@@ -75,6 +75,7 @@ class FlockPhysics(engine.Physics):
         self._geom_slots = np.array([m.geom(f"building_{j}").id for j in range(cap)], int)
         self._site_slots = np.array([m.site(f"low_building_{j}").id for j in range(cap)], int)
         self._target_site = m.site("target").id
+        m.cam_fovy[m.camera("top").id] = top_view_extent(layout.side)
         self._pos = d.mocap_pos[:k]
         self._quat = d.mocap_quat[:k]
         self._state = d.userdata.reshape(k, FLIGHT_COLUMNS)
