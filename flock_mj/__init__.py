@@ -1,10 +1,16 @@
-"""flock_mj: flocking and navigation of UAVs in procedurally generated MuJoCo cities."""
+"""flock_mj: flocking and navigation of UAVs in procedurally generated MuJoCo cities.
 
+The environment API loads on first use (PEP 562), so that importing the package, or one of its
+submodules such as `flock_mj.viz.gl`, does not import MuJoCo and dm_control before a script has
+chosen its GL backend.
+"""
+
+from __future__ import annotations
+
+import importlib
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from flock_mj.env.suite import ALL_TASKS, FlockEnvironment, load
-from flock_mj.env.vector import FlockVectorEnv, load_vector
 from flock_mj.errors import (
     ActionError,
     CheckpointError,
@@ -13,19 +19,35 @@ from flock_mj.errors import (
     WorldError,
 )
 
+if TYPE_CHECKING:
+    from flock_mj.env.suite import ALL_TASKS, FlockEnvironment, load
+    from flock_mj.env.vector import FlockVectorEnv, load_vector
+
+_LAZY = {"ALL_TASKS": "flock_mj.env.suite", "FlockEnvironment": "flock_mj.env.suite",
+         "load": "flock_mj.env.suite", "FlockVectorEnv": "flock_mj.env.vector",
+         "load_vector": "flock_mj.env.vector"}
+
 __all__ = [
     "ALL_TASKS",
     "ActionError",
     "CheckpointError",
     "ConfigError",
     "FlockEnvironment",
-    "FlockVectorEnv",
     "FlockError",
+    "FlockVectorEnv",
     "WorldError",
     "load",
-    "load_vector",
     "load_policy",
+    "load_vector",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'flock_mj' has no attribute {name!r}")
 
 
 def load_policy(spec: str, **kwargs: Any) -> Callable[[Mapping[str, Any]], Any]:

@@ -46,7 +46,7 @@ def test_each_environment_equals_the_single_one(num_envs, num_uavs, task, extra)
 def test_bad_input_names_the_value() -> None:
     with pytest.raises(ValueError, match="num_envs = 0; allowed"):
         flock_mj.load_vector("navigate", 0)
-    with pytest.raises(ValueError, match="random = 1.5; allowed"):
+    with pytest.raises(ValueError, match=r"random = 1\.5; allowed"):
         flock_mj.load_vector("navigate", 2, {"random": 1.5})
     venv = flock_mj.load_vector("navigate", 3, {"num_uavs": 2, "random": 1})
     venv.reset()

@@ -93,12 +93,14 @@ _REPORT = (
 
 
 def test_select_reexecs_with_the_backend_that_works() -> None:
-    # With MUJOCO_GL unset, importing flock_mj loads MuJoCo and dm_control with GLFW: the
-    # script must come back with the probed backend in both, and the marker gone.
+    # With MUJOCO_GL unset, importing dm_control (here before select_backend, as a script that
+    # imported it too early would) loads it with GLFW: the script must come back with the
+    # probed backend in both, and the marker gone.
     if ctypes.util.find_library("OSMesa") is None:  # a probe would cost a process
         pytest.skip("OSMesa is unavailable here (apt-get install libosmesa6)")
     code = (
         "import os, flock_mj.viz.gl as g\n"
+        "import dm_control.mujoco\n"
         "if g.CHECKED_VARIABLE not in os.environ:  # the first run, before the re-exec\n"
         "    assert g.loaded_backends() == {'glfw'}, g.loaded_backends()\n"
         "g.probe_backend = lambda name, timeout=60.0: None if name == 'osmesa' else 'no EGL'\n"
@@ -119,7 +121,7 @@ def test_a_reexecuted_process_never_reexecs_again() -> None:
     code = (
         "import os\n"
         "os.environ.update(MUJOCO_GL='osmesa', FLOCK_MJ_GL_CHECKED='osmesa')\n"
-        "import flock_mj.viz.gl as g\n"
+        "import flock_mj.viz.gl as g, dm_control.mujoco\n"
         "import sys; sys.modules['dm_control._render'].BACKEND = 'glfw'\n"
         "try:\n"
         "    g.select_backend()\n"
@@ -127,3 +129,9 @@ def test_a_reexecuted_process_never_reexecs_again() -> None:
         "    print('raised', 'MUJOCO_GL=osmesa' in str(e))\n"
     )
     assert _child(code) == "raised True"
+
+
+def test_importing_the_package_loads_no_gl_backend() -> None:
+    code = ("import sys, flock_mj, flock_mj.viz.gl\n"
+            "print(sorted(m for m in ('mujoco', 'dm_control') if m in sys.modules))\n")
+    assert _child(code) == "[]"

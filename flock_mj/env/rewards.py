@@ -7,7 +7,6 @@ import math
 from typing import NamedTuple
 
 import numba
-import numpy as np
 
 from flock_mj.config import check_choice, check_range
 from flock_mj.env.flight import ARRIVED, HIT_WALL
