@@ -165,19 +165,10 @@ def chunk_task(job: Job) -> list[dict[str, Any]]:
 def chunk_jobs(policy: str, sizes: Sequence[int], protocols: Sequence[str] | None,
                episodes: int, task_name: str, seed_start: int, chunk: int
                ) -> list[tuple[tuple[int, str], Job]]:
-    """The chunks of `runner.evaluate`, in its order, each with its (K, protocol) cell."""
-    check_int("evaluate", "episodes", episodes, 1)
-    check_int("evaluate", "chunk", chunk, 1)
-    base = runner.policy_task(policy)
-    protocols = list(protocols) if protocols is not None else [base.get("protocol", "I")]
-    seeds = list(range(seed_start, seed_start + episodes))
-    out = []
-    for k in sizes:
-        for protocol in protocols:
-            task = {**base, "num_uavs": k, "protocol": protocol}
-            out += [((k, protocol), (policy, task_name, task, seeds[i:i + chunk]))
-                    for i in range(0, episodes, chunk)]
-    return out
+    """The chunks of `runner.evaluate` (`runner.evaluation_jobs`), each with its cell key."""
+    jobs, keys = runner.evaluation_jobs(policy, sizes, protocols, episodes, task_name,
+                                        seed_start, chunk)
+    return list(zip(keys, jobs, strict=True))
 
 
 def _cells(jobs: list[tuple[tuple[str, int, str], Job]], config: RayConfig, label: str,
@@ -205,7 +196,7 @@ def _cells(jobs: list[tuple[tuple[str, int, str], Job]], config: RayConfig, labe
 def evaluate_ray(policies: Sequence[str], sizes: Sequence[int] = (3, 5, 7),
                  protocols: Sequence[str] | None = None, episodes: int = 200,
                  task_name: str = "navigate", seed_start: int = EVAL_SEED_START,
-                 chunk: int = 10, config: RayConfig | None = None) -> list[Cell]:
+                 chunk: int = 50, config: RayConfig | None = None) -> list[Cell]:
     """`runner.evaluate` for each policy, all chunks at once as Ray tasks; same cells, same order.
     """
     jobs = [((policy, *key), job) for policy in policies
@@ -230,7 +221,7 @@ def load_cell(path: Path, episodes: int, seed_start: int) -> Cell | None:
 
 def run_study_ray(out_dir: str | Path, controllers: Sequence[str], sizes: Sequence[int],
                   episodes: int = 200, task_name: str = "navigate",
-                  seed_start: int = EVAL_SEED_START, chunk: int = 10,
+                  seed_start: int = EVAL_SEED_START, chunk: int = 50,
                   config: RayConfig | None = None) -> list[Cell]:
     """`study.run_study` on Ray: the chunks of every missing cell run at once; finished cells
     (out_dir/cells/*.json) are reused, and each new one is saved the moment it completes, with

@@ -8,7 +8,7 @@ import copy
 import dataclasses
 import math
 import multiprocessing as mp
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -19,6 +19,7 @@ from flock_mj.env.suite import FlockEnvironment
 from flock_mj.env.task import TaskConfig
 from flock_mj.errors import ConfigError
 from flock_mj.evaluation import metrics
+from flock_mj.evaluation.batched import run_episodes
 from flock_mj.evaluation.rollout import EpisodeResult, run_episode
 
 EVAL_SEED_START = 1_000_000
@@ -87,8 +88,11 @@ Job = tuple[str, str, dict[str, Any], list[int]]
 def run_chunk(job: Job) -> list[dict[str, Any]]:
     """Runs `job`'s policy once on each of its seeds; the same in any process or machine.
 
-    Every episode starts from a fresh copy of the policy as loaded, so a policy with state (the
-    random controller's generator) gives each seed the same result whatever the chunking.
+    The episodes run together through the vector environment (`batched.run_episodes`), with
+    results equal, episode for episode, to one `run_episode` per seed in a fresh environment.
+    Scripted controllers start every episode from a fresh copy of the policy as loaded, so a
+    stateful one (the random controller's generator) gives each seed the same result whatever
+    the chunking; learned policies are stateless and take one batched call per step.
 
     Args:
         job: (policy spec for `flock_mj.load_policy`, task name, task kwargs, seeds); the
@@ -97,6 +101,23 @@ def run_chunk(job: Job) -> list[dict[str, Any]]:
     Returns:
         One `EpisodeResult` as a dict per seed, in seed order.
     """
+    from flock_mj.policies import load_policy
+
+    policy_name, task_name, task, seeds = job
+    loaded = load_policy(policy_name)
+    learned = hasattr(loaded, "task_kwargs")
+    results = run_episodes(loaded, task_name, task, seeds, num_envs=BATCH,
+                           fresh=None if learned else (lambda: copy.deepcopy(loaded)))
+    return [dataclasses.asdict(r) for r in results]
+
+
+BATCH = 32
+"""Flocks a worker steps together in its vector environment."""
+
+
+def run_chunk_single(job: Job) -> list[dict[str, Any]]:
+    """`run_chunk` the old way: a fresh single environment per seed (the reference path that
+    scripts/benchmark_eval.py times against the batched one)."""
     from flock_mj.policies import load_policy
 
     policy_name, task_name, task, seeds = job
@@ -133,7 +154,7 @@ def summarise(policy: str, protocol: str, results: Sequence[EpisodeResult | dict
 
 def evaluation_jobs(
     policy: str, sizes: Iterable[int], protocols: Iterable[str] | None, episodes: int,
-    task_name: str = "navigate", seed_start: int = EVAL_SEED_START, chunk: int = 10,
+    task_name: str = "navigate", seed_start: int = EVAL_SEED_START, chunk: int = 50,
 ) -> tuple[list[Job], list[tuple[int, str]]]:
     """The jobs of `evaluate` (for `run_chunk` on any executor) and each job's (K, protocol).
 
@@ -175,8 +196,9 @@ def evaluate(
     task_name: str = "navigate",
     seed_start: int = EVAL_SEED_START,
     workers: int = 2,
-    chunk: int = 10,
+    chunk: int = 50,
     progress: bool = True,
+    single: bool = False,
 ) -> list[Cell]:
     """Runs `policy` deterministically on `episodes` held-out cities per (size, protocol).
 
@@ -187,29 +209,32 @@ def evaluate(
         episodes: episodes per cell; cell seeds are seed_start .. seed_start + episodes - 1, the
             same cities for every cell and every policy.
         workers: processes (one per core); the cells do not depend on it.
-        chunk: episodes per job.
+        chunk: episodes per job (a job's episodes share one vector environment).
+        single: run each episode in its own environment (the reference path) instead.
 
     Raises:
         ConfigError: episodes, chunk or workers below 1, or no flock size.
     """
     check_int("evaluate", "workers", workers, 1)
     jobs, keys = evaluation_jobs(policy, sizes, protocols, episodes, task_name, seed_start, chunk)
-    return collect(policy, keys, _map(jobs, workers, progress, f"eval {policy}"))
+    run = run_chunk_single if single else run_chunk
+    return collect(policy, keys, _map(jobs, workers, progress, f"eval {policy}", run))
 
 
-def _map(jobs: list[Job], workers: int, progress: bool, label: str) -> list[Any]:
-    """Runs `run_chunk` over jobs in order, in `workers` spawned processes (1: in this one)."""
+def _map(jobs: list[Job], workers: int, progress: bool, label: str,
+         run: Callable[[Job], list[dict[str, Any]]]) -> list[Any]:
+    """Runs `run` over jobs in order, in `workers` spawned processes (1: in this one)."""
     from tqdm import tqdm
 
     bar = tqdm(total=len(jobs), desc=label, unit="chunk", disable=not progress)
     out = []
     if workers == 1:
         for job in jobs:
-            out.append(run_chunk(job))
+            out.append(run(job))
             bar.update(1)
     else:
         with mp.get_context("spawn").Pool(workers, initializer=single_thread) as pool:
-            for rows in pool.imap(run_chunk, jobs):
+            for rows in pool.imap(run, jobs):
                 out.append(rows)
                 bar.update(1)
     bar.close()

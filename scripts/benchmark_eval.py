@@ -1,0 +1,62 @@
+"""Times evaluation two ways on the same cells, in one run: one fresh environment per episode
+(the reference path) and the batched vector-environment path; checks they agree exactly.
+
+    python scripts/benchmark_eval.py [--policies protocol1 protocol2] [--episodes 200]
+        [--workers 2] [--landed DIR]
+
+--landed DIR also times `DIR/scripts/evaluate.py` on the same cells (a checkout of an older
+commit, e.g. `git worktree add /tmp/landed e829841`), as a subprocess with its own venv-less
+import path; its cities may differ (older city rules), so only its wall-clock is compared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+from flock_mj.evaluation.runner import evaluate
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policies", nargs="+", default=["protocol1", "protocol2"])
+    parser.add_argument("--sizes", nargs="+", type=int, default=[3, 5, 7])
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--landed", default=None, help="checkout of an older commit to time")
+    args = parser.parse_args()
+    times: dict[str, float] = {}
+    cells: dict[str, list] = {}
+    for name, single in (("single env per episode", True), ("batched vector env", False)):
+        t0 = time.perf_counter()
+        cells[name] = [c for p in args.policies for c in evaluate(
+            p, args.sizes, None, args.episodes, workers=args.workers, progress=False,
+            single=single)]
+        times[name] = time.perf_counter() - t0
+    if args.landed:
+        cmd = [sys.executable, os.path.join(args.landed, "scripts", "evaluate.py"),
+               "--policies", *args.policies, "--sizes", *map(str, args.sizes), "--episodes",
+               str(args.episodes), "--workers", str(args.workers), "--out", "/tmp/landed_t2"]
+        env = dict(os.environ, PYTHONPATH=args.landed)
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, env=env, cwd=args.landed, capture_output=True)
+        times["landed evaluate.py"] = time.perf_counter() - t0
+    a, b = cells.values()
+    same = a == b
+    n = len(a) * args.episodes
+    print(f"{len(a)} cells x {args.episodes} episodes ({n} episodes), {args.workers} workers")
+    for name, t in times.items():
+        print(f"  {name:<24} {t:7.1f} s")
+    ref = times.get("landed evaluate.py", times["single env per episode"])
+    print(f"  speed-up of the batched path: {ref / times['batched vector env']:.1f}x "
+          f"(against {'the landed evaluate.py' if args.landed else 'one env per episode'})")
+    print(f"  identical cells: {same}")
+    if not same:
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()
