@@ -61,6 +61,10 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
             raise ConfigError(f"bad arguments {kwargs} for policy {name!r}: {e}") from e
     if kwargs:
         raise ConfigError(f"checkpoint policies take no arguments; got {sorted(kwargs)}")
+    if name.endswith(".onnx"):  # an exported actor, run by onnxruntime (the onnx extra)
+        from flock_mj.adapters.onnx import OnnxPolicy
+
+        return OnnxPolicy(name)
     path = SHIPPED.get(name, Path(name))
     if not path.exists():
         raise CheckpointError(f"no policy {name!r}: not one of {list(NAMES)} and no file {path}")

@@ -17,6 +17,8 @@ FORBIDDEN = {
     "evaluation": {"viz", "cli"},
 }
 """Layer -> the flock_mj subpackages and top-level modules it must not import."""
+LAZY_ONLY = {("adapters", "viz")}
+"""(layer, layer above) pairs allowed inside a function only: adapters' render() frames."""
 GL_OR_PLOTS = ("matplotlib", "OpenGL", "mujoco.egl", "mujoco.osmesa", "mujoco.glfw",
                "dm_control._render")
 
@@ -32,11 +34,12 @@ def _module_name(path: Path) -> str:
 MODULES = {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
 
 
-def _imports(path: Path) -> list[tuple[str, list[str]]]:
+def _imports(path: Path, top_level_only: bool = False) -> list[tuple[str, list[str]]]:
     """Every import in the file, module-level or lazy: (module, names imported from it)."""
     tree = ast.parse(path.read_text())
     out = []
-    for node in ast.walk(tree):
+    nodes = tree.body if top_level_only else list(ast.walk(tree))
+    for node in nodes:
         if isinstance(node, ast.Import):
             out += [(alias.name, []) for alias in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -66,10 +69,13 @@ def test_the_tree_has_every_layer() -> None:
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_no_layer_imports_a_layer_above_it(module: str) -> None:
-    banned = FORBIDDEN.get(_layer(module), set())
+    layer = _layer(module)
+    banned = FORBIDDEN.get(layer, set())
+    top = {t for i, n in _imports(MODULES[module], top_level_only=True) for t in _targets(i, n)}
     for imported, names in _imports(MODULES[module]):
         for target in _targets(imported, names):
-            assert _layer(target) not in banned, f"{module} imports {target}"
+            lazy_ok = (layer, _layer(target)) in LAZY_ONLY and target not in top
+            assert lazy_ok or _layer(target) not in banned, f"{module} imports {target}"
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))

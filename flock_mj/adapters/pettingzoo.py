@@ -1,0 +1,209 @@
+"""PettingZoo Parallel API over the flock: one agent `uav_<k>` per UAV, each seeing its own state.
+
+    env = parallel_env("navigate", {"num_uavs": 3})
+    obs, infos = env.reset(seed=0)
+    while env.agents:
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        obs, rewards, terminations, truncations, infos = env.step(actions)
+
+A UAV that arrives or crashes is reported terminated once and then leaves `agents` (the
+dm_control environment keeps it frozen in place); the time limit truncates every UAV still
+flying. Needs `pip install 'flock_mj[pettingzoo]'`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+
+from flock_mj.adapters import common, missing_extra
+from flock_mj.errors import ActionError, ConfigError
+
+try:
+    from gymnasium import spaces
+    from gymnasium.logger import warn
+    from pettingzoo import AECEnv, ParallelEnv
+    from pettingzoo.utils.conversions import parallel_to_aec
+except ImportError as e:
+    raise missing_extra("pettingzoo", __name__) from e
+
+AgentID = str
+
+
+class FlockParallelEnv(ParallelEnv[AgentID, np.ndarray, np.ndarray]):
+    """A flock_mj task as a PettingZoo `ParallelEnv`; build it with `parallel_env`.
+
+    Observations: the UAV's 17 state numbers, float32 in [-1, 1] (`flock_mj.env.task.
+    STATE_FIELDS`). Actions: (steering rad, throttle) within the action spec's bounds (values
+    outside are clipped by the environment). Rewards: the UAV's own reward (2)-(5). Infos:
+    "arrived" and "crashed" after every step. `state()` is every UAV's state, flattened.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(common.RENDER_MODES),
+                                "name": "flock_mj_navigate_v0", "render_fps": 10}
+
+    def __init__(self, task_name: str = "navigate", task_kwargs: Mapping[str, Any] | None = None,
+                 environment_kwargs: Mapping[str, Any] | None = None,
+                 render_mode: str | None = None, renderer: common.RendererFactory | None = None):
+        self.env = common.make_env(task_name, task_kwargs, environment_kwargs, render_mode)
+        """The wrapped dm_control environment (its `task` and `physics` have the read-outs)."""
+        self.render_mode = render_mode
+        k = self.env.action_spec().shape[0]
+        self.possible_agents: list[AgentID] = [f"uav_{i}" for i in range(k)]
+        self.agents: list[AgentID] = []
+        self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
+        # One space object per agent, so that seeding one agent's space leaves the others alone.
+        self.observation_spaces = {a: common.observation_space(self.env)
+                                   for a in self.possible_agents}
+        self.action_spaces = {a: common.action_space(self.env) for a in self.possible_agents}
+        self.state_space = spaces.Box(-1.0, 1.0, (k * self.observation_spaces["uav_0"].shape[0],),
+                                      np.float32)
+        self._state = np.zeros(self.state_space.shape, np.float32)
+        self._frames = common.Frames(self.env, renderer) if render_mode else None
+
+    def observation_space(self, agent: AgentID) -> spaces.Box:
+        return self.observation_spaces[self._checked(agent)]
+
+    def action_space(self, agent: AgentID) -> spaces.Box:
+        return self.action_spaces[self._checked(agent)]
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[AgentID, np.ndarray], dict[AgentID, dict[str, Any]]]:
+        """A new city; `seed` draws the city that `task_kwargs["random"] = seed` would.
+
+        `options` are accepted (PettingZoo's signature) and ignored.
+        """
+        common.reseed(self.env, seed)
+        ts = self.env.reset()
+        if self._frames is not None:
+            self._frames.reset()
+        self.agents = self.possible_agents[:]
+        state = ts.observation["state"]
+        self._state = state.ravel().copy()
+        return ({a: state[i].copy() for i, a in enumerate(self.agents)},
+                {a: {} for a in self.agents})
+
+    def step(self, actions: Mapping[AgentID, Any]) -> tuple[
+            dict[AgentID, np.ndarray], dict[AgentID, float], dict[AgentID, bool],
+            dict[AgentID, bool], dict[AgentID, dict[str, Any]]]:
+        """Steps every flying UAV; returns obs, rewards, terminations, truncations, infos for
+        the agents that were live before the step.
+
+        Raises:
+            ActionError: no live agents (call `reset()`), unknown agent ids, actions for finished
+                agents, missing actions for live ones, or an action that is not two numbers.
+        """
+        live = self.agents
+        ts = self.env.step(self._action_array(actions))
+        obs = ts.observation
+        state, flying = obs["state"], obs["active"] > 0.5
+        outcome = self.env.task.outcome()
+        self._state = state.ravel().copy()
+        observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
+        for agent in live:
+            i = self._index[agent]
+            observations[agent] = state[i].copy()
+            rewards[agent] = float(ts.reward[i])
+            terminations[agent] = not flying[i]
+            truncations[agent] = bool(flying[i] and ts.last())
+            infos[agent] = {"arrived": bool(outcome.arrived[i]),
+                            "crashed": bool(outcome.crashed[i])}
+        self.agents = [a for a in live if not (terminations[a] or truncations[a])]
+        return observations, rewards, terminations, truncations, infos
+
+    def render(self) -> np.ndarray | None:
+        """uint8 (H, W, 3) of the current state with render_mode="rgb_array"; else None."""
+        if self._frames is None:
+            warn("render() without a render_mode; pass render_mode='rgb_array' to parallel_env")
+            return None
+        return self._frames.frame()
+
+    def state(self) -> np.ndarray:
+        """(K * 17,) float32: every UAV's state (finished UAVs as they were when they stopped)."""
+        return self._state.copy()
+
+    def close(self) -> None:
+        if self._frames is not None:
+            self._frames.close()
+
+    # ------------------------------------------------------------------------------------------
+    def _checked(self, agent: AgentID) -> AgentID:
+        if agent not in self._index:
+            raise ConfigError(f"unknown agent {agent!r}; allowed: {self.possible_agents}")
+        return agent
+
+    def _action_array(self, actions: Mapping[AgentID, Any]) -> np.ndarray:
+        """(K, 2) rows for the env: live agents' actions, zeros for finished UAVs (ignored)."""
+        if not self.agents:
+            raise ActionError("no live agents: the episode has ended; call reset()")
+        if not isinstance(actions, Mapping):
+            raise ActionError(f"actions must be a dict agent id -> action; got {actions!r}")
+        unknown = sorted(set(actions) - set(self.possible_agents), key=str)
+        if unknown:
+            raise ActionError(f"unknown agent ids {unknown}; allowed: {self.possible_agents}")
+        finished = sorted(set(actions) - set(self.agents), key=self._index.__getitem__)
+        if finished:
+            raise ActionError(f"actions for finished agents {finished}; live agents: "
+                              f"{self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ActionError(f"no action for live agents {missing}; give one for each of "
+                              f"{self.agents}")
+        out = np.zeros((len(self.possible_agents), 2))
+        for agent, action in actions.items():
+            a = np.asarray(action, dtype=np.float64) if _numeric(action) else None
+            if a is None or a.shape != (2,):
+                raise ActionError(f"action for {agent!r} is {action!r}; allowed: two numbers "
+                                  f"(steering rad, throttle) within {self.action_spaces[agent]}")
+            out[self._index[agent]] = a
+        return out
+
+
+def _numeric(action: Any) -> bool:
+    try:
+        np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def parallel_env(task_name: str = "navigate", task_kwargs: Mapping[str, Any] | None = None,
+                 environment_kwargs: Mapping[str, Any] | None = None,
+                 render_mode: str | None = None, max_cycles: int | None = None,
+                 renderer: common.RendererFactory | None = None) -> FlockParallelEnv:
+    """A flock_mj task as a PettingZoo `ParallelEnv`.
+
+    Args:
+        task_name: one of `flock_mj.ALL_TASKS`.
+        task_kwargs: as for `flock_mj.load` ("num_uavs", "protocol", "random", ...).
+        environment_kwargs: as for `flock_mj.load` ("time_limit" in steps).
+        render_mode: None or "rgb_array".
+        max_cycles: PettingZoo's name for environment_kwargs["time_limit"].
+        renderer: builds the frame source for `render()` from a reset physics (default: the
+            plain top camera); e.g. `functools.partial(FlockRenderer, camera="top")`.
+
+    Raises:
+        ConfigError: unknown task, kwarg or render mode, a bad value, or max_cycles given
+            together with a different time_limit.
+    """
+    environment_kwargs = dict(environment_kwargs or {})
+    if max_cycles is not None:
+        given = environment_kwargs.setdefault("time_limit", max_cycles)
+        if given != max_cycles:
+            raise ConfigError(f"max_cycles = {max_cycles} but environment_kwargs time_limit = "
+                              f"{given}; give one of them")
+    return FlockParallelEnv(task_name, task_kwargs, environment_kwargs, render_mode, renderer)
+
+
+def env(**kwargs: Any) -> AECEnv:
+    """The same environment through PettingZoo's AEC API (`parallel_to_aec(parallel_env(...))`).
+
+    Args:
+        **kwargs: as for `parallel_env`.
+    """
+    return parallel_to_aec(parallel_env(**kwargs))
+
+
+__all__ = ["FlockParallelEnv", "env", "parallel_env"]
