@@ -17,7 +17,7 @@ import subprocess
 import sys
 import time
 
-from flock_mj.evaluation.runner import evaluate
+from flock_mj.evaluation.runner import evaluate, single_thread
 
 
 def main() -> None:
@@ -28,6 +28,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--landed", default=None, help="checkout of an older commit to time")
     args = parser.parse_args()
+    single_thread()  # this process evaluates too (workers=1): small nets, one thread
     times: dict[str, float] = {}
     cells: dict[str, list] = {}
     for name, single in (("single env per episode", True), ("batched vector env", False)):

@@ -8,7 +8,7 @@ import argparse
 
 from flock_mj.evaluation import distributed
 from flock_mj.evaluation.report import PAPER_TABLE2, write_report
-from flock_mj.evaluation.runner import EVAL_SEED_START, evaluate
+from flock_mj.evaluation.runner import EVAL_SEED_START, evaluate, single_thread
 
 
 def main() -> None:
@@ -28,6 +28,7 @@ def main() -> None:
     parser.add_argument("--title", default="Success rates on held-out cities")
     distributed.add_ray_flags(parser)
     args = parser.parse_args()
+    single_thread()  # this process evaluates too (workers=1): small nets, one thread
     ray = distributed.ray_config(args)
     if ray is not None:
         with distributed.cluster(ray):
