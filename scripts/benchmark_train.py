@@ -1,66 +1,168 @@
-"""ms per gradient update: flock_mj's Flocking-DDPG next to plain eager PyTorch DDPG, and per
-training step.
+"""Training speed, side by side in one run (one thread, batch 64 unless told otherwise).
+
+- update: ms per DDPG update (sampling included) of flock_mj's Flocking-DDPG, Stable-Baselines3's
+  DDPG `train()` on the same sizes (17-300-400-2; SB3 joins the action at the critic's input)
+  and a plain eager PyTorch DDPG of the paper's networks (`agent.reference.PlainDDPG`);
+- adam: one Adam step on the same flat (127,001,) parameter (the critic's size, weight decay
+  1e-2): flock_mj's `FlatAdam`, `torch.optim.Adam(fused=True)`, `(foreach=True)`, and the
+  hand-written Adam it replaced (`agent.reference.HandWrittenAdam`);
+- step: the training step and its parts at K = 3 (environment, noisy inference, storing,
+  sampling, update).
+
+SB3 is a benchmark-only extra: `pip install -e .[sb3]`. Example:
+    python scripts/benchmark_train.py --only update adam --rounds 9
 """
 
 from __future__ import annotations
 
 import argparse
 import tempfile
+import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
 from benchmarks import interleaved
 
+from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG
-from flock_mj.agent.reference import PlainDDPG
+from flock_mj.agent.reference import HandWrittenAdam, PlainDDPG
 from flock_mj.agent.replay import ReplayBuffer
 from flock_mj.agent.training import Trainer, train_config
 
+SECTIONS = ("update", "adam", "step")
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--batch", type=int, default=64)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--calls", type=int, default=200)
-    parser.add_argument("--rounds", type=int, default=5)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    torch.set_flush_denormal(True)
-    cfg = DDPGConfig(batch_size=args.batch)
-    rng = np.random.default_rng(0)
-    replay = ReplayBuffer(cfg.replay_size, 17, 2)
+
+def filled_replay(cfg: DDPGConfig, seed: int = 0) -> ReplayBuffer:
+    """A full replay memory of random transitions (1% terminal)."""
+    rng = np.random.default_rng(seed)
     n = cfg.replay_size
+    replay = ReplayBuffer(n, 17, 2)
     replay.add(rng.uniform(-1, 1, (n, 17)).astype(np.float32),
                rng.uniform(-1, 1, (n, 2)).astype(np.float32), rng.normal(0, 5, n),
                rng.uniform(-1, 1, (n, 17)).astype(np.float32), rng.random(n) < 0.01)
+    return replay
+
+
+def sb3_update(cfg: DDPGConfig, replay: ReplayBuffer) -> Callable[[], object]:
+    """SB3's DDPG with the same layer sizes and the same transitions: one `train()` call per
+    update, as SB3 trains by default (train_freq=1, gradient_steps=1)."""
+    import gymnasium as gym
+    from stable_baselines3 import DDPG
+    from stable_baselines3.common.logger import configure
+
+    class Boxes(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, (17,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    model = DDPG("MlpPolicy", Boxes(), learning_rate=cfg.critic_lr, buffer_size=len(replay),
+                 learning_starts=0, batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
+                 policy_kwargs={"net_arch": list(cfg.hidden)}, device="cpu", seed=0)
+    model.set_logger(configure(None, []))
+    buf = model.replay_buffer
+    assert buf is not None
+    buf.observations[:, 0] = replay.state
+    buf.next_observations[:, 0] = replay.next_state
+    buf.actions[:, 0] = replay.action
+    buf.rewards[:, 0] = replay.reward[:, 0]
+    buf.dones[:, 0] = 1.0 - replay.not_done[:, 0]
+    buf.full = True
+    return lambda: model.train(gradient_steps=1, batch_size=cfg.batch_size)
+
+
+def bench_update(args: argparse.Namespace) -> None:
+    cfg = DDPGConfig(batch_size=args.batch)
+    replay, rng = filled_replay(cfg), np.random.default_rng(1)
     ours, plain = FlockingDDPG(cfg), PlainDDPG(cfg)
-    times = interleaved({
-        "flock_mj": lambda: ours.update(replay.sample(args.batch, rng)),
-        "plain": lambda: plain.update(replay.sample(args.batch, rng)),
-    }, args.calls, args.rounds)
-    # A full training step: environment step, actor inference, storing, sampling and update.
+    fns: dict[str, Callable[[], object]] = {
+        "flock_mj Flocking-DDPG": lambda: ours.update(replay.sample(args.batch, rng)),
+        "plain eager PyTorch DDPG": lambda: plain.update(replay.sample(args.batch, rng)),
+    }
+    try:
+        fns["Stable-Baselines3 DDPG train()"] = sb3_update(cfg, replay)
+    except ImportError as e:
+        print(f"(Stable-Baselines3 skipped: {e}; pip install -e .[sb3])")
+    for fn in fns.values():  # warm-up, and past Adam's first steps
+        for _ in range(50):
+            fn()
+    times = interleaved(fns, args.calls, args.rounds)
+    print(f"\nDDPG update, batch {args.batch}, {args.threads} thread(s), median of "
+          f"{args.rounds} interleaved rounds x {args.calls} updates (sampling included)")
+    ours_s = times["flock_mj Flocking-DDPG"]
+    for name, t in times.items():
+        print(f"  {name:32s} {t * 1e3:7.3f} ms/update  ({t / ours_s:4.2f}x flock_mj)")
+
+
+def bench_adam(args: argparse.Namespace) -> None:
+    n, g = 127_001, torch.Generator().manual_seed(0)
+    p0, grad = torch.randn(n, generator=g) * 0.05, torch.randn(n, generator=g) * 0.01
+    flat = FlatAdam(p0.clone(), grad.clone(), 1e-3, (0.9, 0.999), 1e-8, 1e-2)
+    hand, hand_grad = HandWrittenAdam(p0.clone(), 1e-3, (0.9, 0.999), 1e-8, 1e-2), grad.clone()
+    fns: dict[str, Callable[[], object]] = {
+        "flock_mj FlatAdam": flat.step,
+        "hand-written (replaced)": lambda: hand.step(hand_grad),
+    }
+    for fused in (True, False):
+        p = p0.clone().requires_grad_(True)
+        p.grad = grad.clone()
+        opt = torch.optim.Adam([p], lr=1e-3, weight_decay=1e-2, fused=fused or None,
+                               foreach=not fused)
+        fns[f"torch.optim.Adam({'fused' if fused else 'foreach'}=True)"] = opt.step
+    times = interleaved(fns, args.calls, args.rounds)
+    print(f"\nAdam step on one flat ({n},) parameter, weight decay 1e-2, {args.threads} "
+          f"thread(s), median of {args.rounds} rounds x {args.calls} steps")
+    ours_s = times["flock_mj FlatAdam"]
+    for name, t in times.items():
+        print(f"  {name:32s} {t * 1e3:7.3f} ms/step  ({t / ours_s:4.2f}x flock_mj)")
+
+
+def bench_step(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        trainer = Trainer(train_config({"run_dir": tmp, "progress": False,
-                                        "threads": args.threads,
-                                        "agent": {"learning_starts": 0,
-                                                  "batch_size": args.batch}}))
-        trainer.replay = replay
-        steps_before = trainer.total_steps
-        import time
-        start = time.perf_counter()
-        for _ in range(3):
-            trainer.run_episode()
-        step_s = (time.perf_counter() - start) / (trainer.total_steps - steps_before)
-    print(f"batch {args.batch}, {args.threads} thread(s), median of {args.rounds} rounds "
-          f"x {args.calls} updates")
-    print(f"{'plain eager PyTorch DDPG':32s} {times['plain'] * 1e3:7.2f} ms/update")
-    print(f"{'flock_mj Flocking-DDPG':32s} {times['flock_mj'] * 1e3:7.2f} ms/update")
-    print(f"{'speed-up':32s} {times['plain'] / times['flock_mj']:7.2f}x")
-    print(f"{'full training step (K=3)':32s} {step_s * 1e3:7.2f} ms/step "
-          "(env + inference + store + sample + update)")
-    budget = 1000 * 500 * step_s / 60
-    print(f"paper budget (1000 x 500 steps) at this rate: {budget:.0f} min")
+        trainer = Trainer(train_config({"run_dir": tmp, "agent": {"learning_starts": 0,
+                                                                  "batch_size": args.batch}}))
+    trainer.replay = replay = filled_replay(trainer.config.agent)
+    env, agent, rng = trainer.env, trainer.agent, np.random.default_rng(2)
+    ts = env.reset()
+    x = ts.observation["state"]
+    action = trainer.explore(x)
+    rows = (x, action, np.zeros(len(x)), x, np.zeros(len(x), bool))
+
+    def env_step() -> None:
+        nonlocal ts
+        ts = env.reset() if ts.last() else env.step(action * trainer.scale)
+
+    parts = interleaved({
+        "env.step (K=3)": env_step, "noisy inference": lambda: trainer.explore(x),
+        "store (3 rows)": lambda: replay.add(*rows),
+        "sample (64 rows)": lambda: replay.sample(args.batch, rng),
+        "update": lambda: agent.update(replay.sample(args.batch, rng)),
+    }, args.calls, args.rounds)
+    steps, start = trainer.total_steps, time.perf_counter()
+    for _ in range(3):
+        trainer.run_episode()
+    step_s = (time.perf_counter() - start) / (trainer.total_steps - steps)
+    print(f"\nTraining step, K = 3, batch {args.batch}, {args.threads} thread(s)")
+    for name, t in parts.items():
+        print(f"  {name:32s} {t * 1e3:7.3f} ms")
+    print(f"  {'full step (3 episodes)':32s} {step_s * 1e3:7.3f} ms; 188,593 steps (the shipped "
+          f"Protocol I run) take {188_593 * step_s / 60:.1f} min at this rate")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS))
+    parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--calls", type=int, default=100)
+    parser.add_argument("--rounds", type=int, default=7)
+    args = parser.parse_args()
+    # Process-wide settings belong to the entry point; training applies the same ones.
+    torch.set_num_threads(args.threads)
+    torch.set_flush_denormal(True)
+    for section in args.only:
+        {"update": bench_update, "adam": bench_adam, "step": bench_step}[section](args)
 
 
 if __name__ == "__main__":

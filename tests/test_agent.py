@@ -1,16 +1,23 @@
-"""Flocking-DDPG's networks, optimiser, replay memory and soft updates against hand computations."""
+"""Flocking-DDPG's networks, optimiser, replay memory and soft updates against independent
+computations (torch.nn modules, autograd, torch.optim.Adam, hand-written expectations)."""
 
 from __future__ import annotations
+
+import itertools
+import math
 
 import numpy as np
 import pytest
 import torch
+from torch import nn
 
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG
-from flock_mj.agent.reference import PlainDDPG, flat_grad, load_flat
+from flock_mj.agent.policy import ActorPolicy
+from flock_mj.agent.reference import HandWrittenAdam, PlainDDPG, flat_grad
 from flock_mj.agent.replay import Batch, ReplayBuffer
+from flock_mj.env.task import TaskConfig
 from flock_mj.errors import ConfigError
 
 
@@ -21,14 +28,26 @@ def _batch(n: int = 64, seed: int = 1) -> Batch:
                  (torch.rand(n, 1, generator=g) > 0.2).float())
 
 
-def _synced(config: DDPGConfig) -> tuple[FlockingDDPG, PlainDDPG]:
-    agent, ref = FlockingDDPG(config, seed=3), PlainDDPG(config, seed=3)
-    for module, flat, layout in ((ref.actor, agent.actor, agent.actor_layout),
-                                 (ref.critic, agent.critic, agent.critic_layout),
-                                 (ref.actor_target, agent.actor_target, agent.actor_layout),
-                                 (ref.critic_target, agent.critic_target, agent.critic_layout)):
-        load_flat(module, flat, layout)
-    return agent, ref
+def _modules_flat(modules: list[nn.Linear]) -> torch.Tensor:
+    """The flat layout written out by hand: per layer W (in, out) row-major, then b."""
+    return torch.cat([t for m in modules for t in (m.weight.detach().t().reshape(-1),
+                                                    m.bias.detach())])
+
+
+def _nn_actor(flat: torch.Tensor, sizes: tuple[int, ...]) -> list[nn.Linear]:
+    """torch.nn.Linear layers holding the weights of a flat actor vector, sliced by hand."""
+    layers, start = [], 0
+    for fan_in, fan_out in itertools.pairwise(sizes):
+        lin = nn.Linear(fan_in, fan_out)
+        w = flat[start:start + fan_in * fan_out].reshape(fan_in, fan_out)
+        start += fan_in * fan_out
+        with torch.no_grad():
+            lin.weight.copy_(w.t())
+            lin.bias.copy_(flat[start:start + fan_out])
+        start += fan_out
+        layers.append(lin)
+    assert start == flat.numel()
+    return layers
 
 
 def test_layer_shapes_and_parameter_counts_match_section_3_1():
@@ -39,9 +58,6 @@ def test_layer_shapes_and_parameter_counts_match_section_3_1():
     assert [c[k] for k in ("w1", "w2", "w3")] == [(17, 300), (302, 400), (400, 1)]
     assert agent.actor.numel() == 17 * 300 + 300 + 300 * 400 + 400 + 400 * 2 + 2 == 126_602
     assert agent.critic.numel() == 17 * 300 + 300 + 302 * 400 + 400 + 400 + 1 == 127_001
-    ref = PlainDDPG(DDPGConfig())
-    assert sum(p.numel() for p in ref.actor.parameters()) == agent.actor.numel()
-    assert sum(p.numel() for p in ref.critic.parameters()) == agent.critic.numel()
 
 
 def test_initialisation_bounds_follow_ddpg():
@@ -52,8 +68,37 @@ def test_initialisation_bounds_follow_ddpg():
     assert v["w2"].abs().max() <= 1 / np.sqrt(300)
 
 
+def test_act_and_policy_match_an_independent_torch_nn_forward():
+    agent = FlockingDDPG(DDPGConfig(final_init=0.5), seed=2)
+    l1, l2, l3 = _nn_actor(agent.actor, (17, 300, 400, 2))
+    s = np.random.default_rng(0).uniform(-1, 1, (9, 17)).astype(np.float32)
+    with torch.no_grad():
+        expected = torch.tanh(l3(torch.relu(l2(torch.relu(l1(torch.from_numpy(s))))))).numpy()
+    assert np.abs(expected).max() > 0.1  # not a trivially zero output
+    np.testing.assert_allclose(agent.act(s), expected, rtol=1e-5, atol=1e-6)
+    policy = ActorPolicy(agent.actor.numpy(), agent.config, TaskConfig())
+    np.testing.assert_allclose(policy.normalised(s), expected, rtol=1e-5, atol=1e-6)
+    # In action-spec units: steering times pi/4 rad, throttle times 1.
+    np.testing.assert_allclose(policy({"state": s}), expected * [math.pi / 4, 1.0], rtol=1e-5,
+                               atol=1e-6)
+
+
+def test_critic_matches_an_independent_torch_nn_forward():
+    agent = FlockingDDPG(DDPGConfig(), seed=4)
+    ref = PlainDDPG(DDPGConfig(), seed=4)  # built from the same seed: the same weights
+    torch.testing.assert_close(_modules_flat([ref.critic.l1, ref.critic.l2, ref.critic.l3]),
+                               agent.critic, rtol=0, atol=0)
+    batch = _batch()
+    info = agent.gradients(batch)
+    with torch.no_grad():
+        q = ref.critic(batch.state, batch.action)
+    assert q.abs().max() > 1e-3
+    # Mean Q of the hand-written pass equals the nn.Module's on the same batch.
+    torch.testing.assert_close(info.mean_q, q.mean(), rtol=1e-5, atol=1e-6)
+
+
 def test_hand_written_gradients_equal_autograd():
-    agent, ref = _synced(DDPGConfig())
+    agent, ref = FlockingDDPG(DDPGConfig(), seed=3), PlainDDPG(DDPGConfig(), seed=3)
     batch = _batch()
     ref.gradients(batch)
     agent.gradients(batch)
@@ -64,32 +109,61 @@ def test_hand_written_gradients_equal_autograd():
 
 
 def test_updates_track_plain_pytorch_ddpg():
-    agent, ref = _synced(DDPGConfig())
+    agent, ref = FlockingDDPG(DDPGConfig(), seed=3), PlainDDPG(DDPGConfig(), seed=3)
+    start = agent.critic_target.clone()
     for i in range(5):
         batch = _batch(seed=10 + i)
         agent.update(batch)
         ref.update(batch)
-    ref_flat = torch.zeros_like(agent.critic_target)
-    views = agent.critic_layout.views(ref_flat)
-    for layer in "123":
-        lin = getattr(ref.critic_target, "l" + layer)
-        views["w" + layer].copy_(lin.weight.detach().t())
-        views["b" + layer].copy_(lin.bias.detach())
-    assert not torch.equal(agent.critic_target, _synced(DDPGConfig())[0].critic_target)
+    target = ref.critic_target
+    ref_flat = _modules_flat([target.l1, target.l2, target.l3])
+    assert not torch.equal(agent.critic_target, start)
     torch.testing.assert_close(agent.critic_target, ref_flat, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(agent.actor, _modules_flat([ref.actor.l1, ref.actor.l2,
+                                                           ref.actor.l3]), rtol=1e-4, atol=1e-6)
 
 
-def test_flat_adam_matches_torch_adam():
-    p1 = torch.linspace(-1, 1, 50)
-    p2 = p1.clone().requires_grad_(True)
-    opt = FlatAdam(p1, lr=0.1, betas=(0.9, 0.999), eps=1e-8, weight_decay=0.01)
-    ref = torch.optim.Adam([p2], lr=0.1, weight_decay=0.01)
+@pytest.mark.parametrize("weight_decay", [0.0, 0.01])
+def test_flat_adams_match_torch_adam(weight_decay):
+    p0 = torch.linspace(-1, 1, 50)
+    grad = torch.zeros(50)
+    fused, hand = FlatAdam(p0.clone(), grad, 0.1, (0.9, 0.999), 1e-8, weight_decay), \
+        HandWrittenAdam(p0.clone(), 0.1, (0.9, 0.999), 1e-8, weight_decay)
+    p2 = p0.clone().requires_grad_(True)
+    ref = torch.optim.Adam([p2], lr=0.1, weight_decay=weight_decay, foreach=False)
     for step in range(4):
-        grad = torch.sin(torch.arange(50.0) + step)
-        opt.step(grad.clone())
-        p2.grad = grad.clone()
+        g = torch.sin(torch.arange(50.0) + step)
+        grad.copy_(g)
+        fused.step()
+        torch.testing.assert_close(grad, g, rtol=0, atol=0)  # the buffer is left unchanged
+        hand.step(g.clone())
+        p2.grad = g.clone()
         ref.step()
-    torch.testing.assert_close(p1, p2.detach())
+    assert fused.steps == 4 and not torch.equal(p2.detach(), p0)
+    torch.testing.assert_close(fused.param, p2.detach())
+    torch.testing.assert_close(hand.param, p2.detach())
+
+
+def test_flat_adam_state_round_trip_continues_identically():
+    g = torch.Generator().manual_seed(0)
+    grads = [torch.randn(30, generator=g) for _ in range(6)]
+    a_param, a_grad = torch.zeros(30), torch.zeros(30)
+    a = FlatAdam(a_param, a_grad, 0.01, (0.9, 0.999), 1e-8, 0.01)
+    for gr in grads[:3]:
+        a_grad.copy_(gr)
+        a.step()
+    b_param, b_grad = a_param.clone(), torch.zeros(30)
+    b = FlatAdam(b_param, b_grad, 0.01, (0.9, 0.999), 1e-8, 0.01)
+    b.load_state_dict(a.state_dict())
+    assert b.steps == 3
+    for gr in grads[3:]:
+        a_grad.copy_(gr)
+        b_grad.copy_(gr)
+        a.step()
+        b.step()
+    assert torch.equal(a_param, b_param)
+    with pytest.raises(ValueError, match=r"\(30,\)"):
+        b.load_state_dict({"m": torch.zeros(3), "v": torch.zeros(3), "steps": 1})
 
 
 def test_soft_update_is_eps_mix():
@@ -111,18 +185,41 @@ def test_replay_ring_buffer_wraps_around():
     np.testing.assert_array_equal(buf.state[:, 0], [5, 6, 7, 8, 4])
     np.testing.assert_array_equal(buf.not_done[:, 0], [0, 0, 1, 0, 1])
     batch = buf.sample(100, np.random.default_rng(0))
-    assert set(batch.state[:, 0].tolist()) <= {4.0, 5.0, 6.0, 7.0, 8.0}
+    assert set(batch.state[:, 0].tolist()) == {4.0, 5.0, 6.0, 7.0, 8.0}
     torch.testing.assert_close(batch.next_state, batch.state + 100)
+    torch.testing.assert_close(batch.action[:, 0], batch.state[:, 0])
+    torch.testing.assert_close(batch.reward[:, 0], batch.state[:, 0])
+    # Each sampled row keeps its own done flag (4 and 7 were stored as not done).
+    not_done_of = {5: 0.0, 6: 0.0, 7: 1.0, 8: 0.0, 4: 1.0}
+    assert [not_done_of[int(v)] for v in batch.state[:, 0]] == batch.not_done[:, 0].tolist()
 
 
-def test_replay_state_dict_round_trip():
+def test_replay_add_larger_than_capacity_keeps_the_newest():
+    buf = ReplayBuffer(capacity=4, state_size=1, action_size=1)
+    buf.add(np.zeros((2, 1), np.float32), np.zeros((2, 1), np.float32), np.zeros(2),
+            np.zeros((2, 1), np.float32), np.zeros(2, bool))
+    s = np.arange(10, 17, dtype=np.float32)[:, None]
+    buf.add(s, s, s[:, 0], s, np.zeros(7, bool))
+    # Row i of the 7 goes to slot (2 + i) % 4: the last four (13..16) land in 1, 2, 3, 0.
+    np.testing.assert_array_equal(buf.state[:, 0], [16, 13, 14, 15])
+    assert (buf.ptr, len(buf)) == ((2 + 7) % 4, 4)
+
+
+def test_replay_state_dict_round_trip_keeps_every_field():
+    rng = np.random.default_rng(3)
     buf = ReplayBuffer(4, 3, 2)
-    buf.add(np.ones((6, 3), np.float32), np.ones((6, 2), np.float32), np.arange(6.0),
-            np.zeros((6, 3), np.float32), np.zeros(6, bool))
+    buf.add(rng.normal(size=(6, 3)).astype(np.float32), rng.normal(size=(6, 2)).astype(
+        np.float32), rng.normal(size=6), rng.normal(size=(6, 3)).astype(np.float32),
+        np.array([True, False, False, True, False, True]))
     other = ReplayBuffer(4, 3, 2)
     other.load_state_dict(buf.state_dict())
-    assert (other.ptr, other.size) == (buf.ptr, buf.size)
-    np.testing.assert_array_equal(other.reward, buf.reward)
+    assert (other.ptr, other.size) == (buf.ptr, buf.size) == (2, 4)
+    for field in ReplayBuffer.FIELDS:
+        assert np.abs(getattr(buf, field)).sum() > 0, field
+        np.testing.assert_array_equal(getattr(other, field), getattr(buf, field), err_msg=field)
+    a, b = buf.sample(8, np.random.default_rng(1)), other.sample(8, np.random.default_rng(1))
+    for x, y in zip(a, b, strict=True):
+        assert torch.equal(x, y)
 
 
 @pytest.mark.parametrize("bad", [
@@ -132,16 +229,3 @@ def test_replay_state_dict_round_trip():
 def test_invalid_agent_config_is_refused(bad):
     with pytest.raises(ConfigError, match=next(iter(bad))):
         DDPGConfig(**bad)
-
-
-def test_act_matches_numpy_policy_forward():
-    from flock_mj.agent.policy import ActorPolicy
-    from flock_mj.env.task import TaskConfig
-
-    agent = FlockingDDPG(DDPGConfig(final_init=0.5), seed=2)
-    policy = ActorPolicy(agent.actor.numpy(), agent.config, TaskConfig())
-    s = np.random.default_rng(0).uniform(-1, 1, (9, 17)).astype(np.float32)
-    np.testing.assert_allclose(policy.normalised(s), agent.act(s), rtol=1e-5, atol=1e-6)
-    action = policy({"state": s})
-    assert action.shape == (9, 2)
-    assert np.all(np.abs(action[:, 0]) <= np.pi / 4) and np.abs(action[:, 0]).max() > 0.05

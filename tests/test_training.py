@@ -1,9 +1,9 @@
-"""Training runs: seeded determinism, exact resume, learning on an easy task, and clean failures."""
+"""Training runs: seeded determinism, exact resume, learning on an easy task, what is stored and
+logged, exploration noise, and clean failures."""
 
 from __future__ import annotations
 
 import csv
-import dataclasses
 import pickle
 from pathlib import Path
 
@@ -16,6 +16,8 @@ from flock_mj.agent import checkpoint
 from flock_mj.agent.ddpg import FlockingDDPG
 from flock_mj.agent.policy import ActorPolicy
 from flock_mj.agent.training import Trainer, TrainingDivergedError, train, train_config
+from flock_mj.config import from_mapping
+from flock_mj.env.uav import UavConfig
 from flock_mj.errors import CheckpointError, ConfigError
 from flock_mj.evaluation.rollout import run_episode
 
@@ -45,6 +47,7 @@ def test_two_seeded_runs_are_identical(tmp_path):
     b = train(train_config(tiny(tmp_path / "b")))
     assert a.updates > 50
     assert losses(tmp_path / "a") == losses(tmp_path / "b")
+    assert isinstance(a.agent, FlockingDDPG) and isinstance(b.agent, FlockingDDPG)
     assert torch.equal(a.agent.critic, b.agent.critic)
     c = train(train_config(tiny(tmp_path / "c", seed=6)))
     assert losses(tmp_path / "c") != losses(tmp_path / "a")
@@ -70,6 +73,7 @@ def test_resume_after_interruption_continues_exactly(tmp_path, monkeypatch):
     resumed = train(train_config(tiny(tmp_path / "killed", episodes=6)), resume=True)
     assert calls["n"] == 3 and resumed.episode == 6
     assert losses(tmp_path / "killed") == losses(tmp_path / "straight")
+    assert isinstance(resumed.agent, FlockingDDPG) and isinstance(straight.agent, FlockingDDPG)
     assert torch.equal(resumed.agent.actor, straight.agent.actor)
     assert torch.equal(resumed.agent.critic_target, straight.agent.critic_target)
 
@@ -80,8 +84,10 @@ def test_fresh_run_refuses_to_overwrite_and_resume_needs_same_config(tmp_path):
         train(train_config(tiny(tmp_path / "r", episodes=2)))
     with pytest.raises(CheckpointError, match="different config"):
         train(train_config(tiny(tmp_path / "r", episodes=3, seed=9)), resume=True)
-    with pytest.raises(CheckpointError, match="does not exist"):
-        train(train_config(tiny(tmp_path / "none")), resume=True)
+    # A run killed before its first checkpoint has nothing to resume: it starts over, saying so.
+    with pytest.warns(UserWarning, match="does not exist yet; starting the run from episode 0"):
+        started = train(train_config(tiny(tmp_path / "none", episodes=2)), resume=True)
+    assert started.episode == 2 and (tmp_path / "none" / "checkpoint.pt").exists()
 
 
 def test_nan_loss_stops_training_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
@@ -95,7 +101,10 @@ def test_nan_loss_stops_training_and_keeps_the_last_checkpoint(tmp_path, monkeyp
         return original(self, state, action, reward, next_state, done)
 
     monkeypatch.setattr(ReplayBuffer, "add", poisoned)
-    with pytest.raises(TrainingDivergedError, match=r"non-finite loss in episode \d"):
+    # The NaN rewards reach the critic first; the actor's output follows within the episode.
+    with pytest.raises(TrainingDivergedError,
+                       match=r"diverged in episode \d+: (the actor's output|a loss) became "
+                             r"non-finite.*critic nan"):
         train(train_config(tiny(tmp_path / "nan", episodes=8)))
     saved = checkpoint.load(tmp_path / "nan" / "checkpoint.pt", (checkpoint.TRAIN_FORMAT,))
     assert saved["episode"] >= 2 and torch.isfinite(saved["agent"]["actor"]).all()
@@ -111,6 +120,14 @@ def test_invalid_train_config_is_refused_before_training(tmp_path, bad):
     assert not (tmp_path / "bad").exists()
 
 
+def test_non_finite_actor_output_is_named_as_such(tmp_path):
+    trainer = Trainer(train_config(tiny(tmp_path / "x")))
+    trainer.agent.actor[:5] = float("nan")
+    with pytest.raises(TrainingDivergedError,
+                       match=r"episode 1: the actor's output became non-finite.* at step 1 "):
+        trainer.run_episode()
+
+
 def test_short_training_learns_to_fly_to_the_target(tmp_path):
     task = {"num_uavs": 1, "world": OPEN}
     cfg = train_config({"episodes": 80, "time_limit": 50, "task_name": "navigate_open",
@@ -120,20 +137,95 @@ def test_short_training_learns_to_fly_to_the_target(tmp_path):
                         "tensorboard": False, "seed": 0})
     trainer = train(cfg)
 
-    def mean_return(actor: np.ndarray) -> float:
+    def evaluate(actor: np.ndarray) -> tuple[float, int]:
         policy = ActorPolicy(actor, cfg.agent, trainer.task_config)
-        out = []
-        for seed in range(5):
-            env = flock_mj.load("navigate_open", {**task, "random": 10_000 + seed},
-                                {"time_limit": 50})
-            out.append(run_episode(env, policy)[0].mean_return)
-        return float(np.mean(out))
+        results = [run_episode(flock_mj.load("navigate_open", {**task, "random": 10_000 + seed},
+                                             {"time_limit": 50}), policy)[0]
+                   for seed in range(10)]
+        return float(np.mean([r.mean_return for r in results])), sum(r.arrived for r in results)
 
-    untrained = mean_return(FlockingDDPG(cfg.agent, seed=0).actor.numpy())
-    trained = mean_return(trainer.agent.actor.numpy())
-    # Standing still earns the step penalty, -3 x 50 = -150; flying at the target earns progress.
-    assert untrained < -140
-    assert trained > untrained + 40, (untrained, trained)
+    untrained_return, untrained_arrivals = evaluate(FlockingDDPG(cfg.agent, seed=0).actor.numpy())
+    trained_return, trained_arrivals = evaluate(trainer.agent.actor.numpy())
+    # Standing still earns the step penalty, -3 x 50 = -150, and never arrives; the trained
+    # actor must reach the target (40 m) from 250 m or more in most held-out cities.
+    assert untrained_return < -140 and untrained_arrivals == 0
+    assert trained_arrivals >= 7, (trained_return, trained_arrivals)
+    assert trained_return > untrained_return + 100
+
+
+def _greedy_explore(trainer: Trainer):
+    """A replacement for `Trainer.explore`: steer at the target and hold 6 m/s, read from the
+    state's columns (heading-relative target angle / pi, speed scaled to [-1, 1])."""
+    uav = trainer.task_config.uav
+
+    def explore(inputs: np.ndarray) -> np.ndarray:
+        steer = np.clip(inputs[:, 2] * np.pi / uav.max_steer, -1, 1)
+        speed = (inputs[:, 1] + 1.0) / 2.0 * uav.max_speed
+        throttle = np.clip((6.0 - speed) / uav.max_throttle, -1, 1)
+        return np.stack([steer, throttle], axis=1).astype(np.float32)
+    return explore
+
+
+@pytest.mark.parametrize("time_limit", [300, 20])
+def test_replay_marks_terminations_done_and_time_limits_not(tmp_path, time_limit):
+    cfg = tiny(tmp_path / "r", time_limit=time_limit, task={"num_uavs": 2, "world": OPEN},
+               agent={"learning_starts": 10_000, "replay_size": 10_000, "hidden": [8, 8]})
+    trainer = Trainer(train_config(cfg))
+    trainer.explore = _greedy_explore(trainer)  # type: ignore[method-assign]
+    row = trainer.run_episode()
+    outcome = trainer.env.task.outcome()
+    replay = trainer.replay
+    not_done = replay.not_done[:len(replay), 0]
+    if time_limit == 300:
+        # Both UAVs fly straight to the target: each stores one row per step up to its arrival,
+        # the last of which is a termination (not bootstrapped).
+        assert outcome.arrived.all() and row["steps"] < time_limit
+        assert len(replay) == int(outcome.finish_step.sum())
+        assert int((not_done == 0).sum()) == 2
+    else:
+        # Nobody arrives in 20 steps: the time limit truncates, every row is bootstrapped.
+        assert not outcome.arrived.any() and not outcome.crashed.any()
+        assert row["steps"] == 20 and len(replay) == 2 * 20
+        assert (not_done == 1).all()
+        # Rows are (UAV 0, UAV 1) per step: each step's next states are the next step's states.
+        np.testing.assert_array_equal(replay.next_state[:38], replay.state[2:40])
+
+
+def test_exploration_noise_has_the_paper_scale_in_action_units(tmp_path):
+    # N(0, (0.05, 0.25)) (§3.1): 0.05 pi rad of steering and 0.25 of throttle in the action's
+    # own units, whatever the action limits that normalise them.
+    for uav, std in (({}, (0.05, 0.25)), ({"max_steer": 0.5, "max_throttle": 2.0}, (0.02, 0.1))):
+        cfg = tiny(tmp_path / "n", task={"num_uavs": 2, "world": OPEN, "uav": uav},
+                   agent={"noise_std": std, "final_init": 1e-9, "hidden": [8, 8]})
+        trainer = Trainer(train_config(cfg))
+        inputs = np.zeros((20_000, 17), np.float32)
+        mu = trainer.agent.act(inputs)
+        noise = (trainer.explore(inputs) - mu) * trainer.scale
+        limits = from_mapping(UavConfig, uav)
+        assert np.abs(mu).max() < 1e-6
+        assert (limits.max_steer, limits.max_throttle) == tuple(trainer.scale)
+        expected = np.array([std[0] * np.pi, std[1]])
+        # 20,000 draws: the sample std is within 2% of the true one with overwhelming odds
+        # (relative standard error 0.5%); clipping at the action limits cuts beyond 4 sigma.
+        np.testing.assert_allclose(noise.std(axis=0), expected, rtol=0.02)
+        assert (np.abs(noise.mean(axis=0)) < 4 * expected / np.sqrt(20_000)).all()
+
+
+def test_tensorboard_logs_every_episode_as_the_csv(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run = tmp_path / "tb"
+    train(train_config(tiny(run, episodes=3, tensorboard=True)))
+    events = EventAccumulator(str(run / "tb"))
+    events.Reload()
+    with (run / "log.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3
+    for tag in ("return", "critic_loss", "term_step", "success"):
+        logged = events.Scalars(tag)
+        assert [e.step for e in logged] == [1, 2, 3]
+        np.testing.assert_allclose([e.value for e in logged], [float(r[tag]) for r in rows],
+                                   rtol=1e-6)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -141,19 +233,30 @@ def test_short_training_learns_to_fly_to_the_target(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def policy_file(tmp_path_factory) -> Path:
+def trained(tmp_path_factory) -> tuple[Trainer, Path]:
     run = tmp_path_factory.mktemp("p") / "run"
-    train(train_config(tiny(run, episodes=2)))
-    return run / "policy.pt"
+    return train(train_config(tiny(run, episodes=2))), run / "policy.pt"
 
 
-def test_policy_checkpoint_rebuilds_network_and_task(policy_file):
-    policy = flock_mj.load_policy(str(policy_file))
-    assert policy.task_config.num_uavs == 2 and policy.agent_config.hidden == (32, 32)
+@pytest.fixture(scope="module")
+def policy_file(trained) -> Path:
+    return trained[1]
+
+
+def test_policy_checkpoint_rebuilds_network_and_task(trained):
+    trainer, path = trained
+    policy = flock_mj.load_policy(str(path))
+    assert isinstance(policy, ActorPolicy)
+    assert policy.task_config == trainer.task_config and policy.agent_config.hidden == (32, 32)
     assert policy.task_config.world.side == 400.0
+    saved = checkpoint.load(path, (checkpoint.POLICY_FORMAT,))["actor"]
+    assert torch.equal(saved, trainer.agent.actor)
+    assert not torch.equal(trainer.agent.actor, FlockingDDPG(trainer.config.agent, seed=5).actor)
+    rng = np.random.default_rng(0)
     for k in (1, 3, 50):
-        obs = {"state": np.zeros((k, 17), np.float32)}
-        assert policy(obs).shape == (k, 2)
+        state = rng.uniform(-1, 1, (k, 17)).astype(np.float32)
+        expected = trainer.agent.act(state) * trainer.scale
+        np.testing.assert_array_equal(policy({"state": state}), expected)
 
 
 def test_missing_checkpoint(tmp_path):
@@ -209,11 +312,3 @@ def test_atomic_save_leaves_old_file_on_failure(tmp_path):
         checkpoint.save_atomic({"format": "x", "w": lambda: 0}, path)
     assert torch.equal(torch.load(path, weights_only=True)["v"], torch.ones(2))
     assert [p.name for p in tmp_path.iterdir()] == ["c.pt"]
-
-
-def test_train_config_round_trips_through_checkpoint(tmp_path):
-    trainer = train(train_config(tiny(tmp_path / "rt", episodes=2)))
-    obj = checkpoint.load(tmp_path / "rt" / "checkpoint.pt", (checkpoint.TRAIN_FORMAT,))
-    cfg = checkpoint.config_of(obj, "x")
-    assert cfg["agent"]["hidden"] == [32, 32]
-    assert dataclasses.asdict(trainer.config)["seed"] == cfg["seed"] == 5

@@ -1,5 +1,5 @@
-"""Hyperparameters of Flocking-DDPG: the paper's where it gives them, DDPG's (Lillicrap et al.
-2015) elsewhere.
+"""Hyperparameters of Flocking-DDPG and of a training run: the paper's where it gives them,
+DDPG's (Lillicrap et al. 2015) elsewhere.
 """
 
 from __future__ import annotations
@@ -7,6 +7,8 @@ from __future__ import annotations
 import dataclasses
 
 from flock_mj.config import check_choice, check_int, check_range
+from flock_mj.env import suite
+from flock_mj.env.task import TaskConfig
 
 ARCHITECTURES = ("mlp", "deepsets")
 
@@ -70,3 +72,49 @@ class DDPGConfig:
         check_range(name, "adam_eps", self.adam_eps, 0.0, low_open=True)
         check_choice(name, "architecture", self.architecture, ARCHITECTURES)
         check_int(name, "embed_size", self.embed_size, 1)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """A training run."""
+
+    episodes: int = 1000
+    """M, the number of episodes (§3.1)."""
+    time_limit: int = 500
+    """T, steps per episode (§3.1)."""
+    task_name: str = "navigate"
+    """Registered task to train on."""
+    task: TaskConfig = dataclasses.field(default_factory=TaskConfig)
+    """Changes to the task's defaults: fields left at TaskConfig's defaults take the registered
+    task's own (e.g. navigate_open's empty world). K = 3 UAVs by default (§3.1)."""
+    agent: DDPGConfig = dataclasses.field(default_factory=DDPGConfig)
+    seed: int = 0
+    """Seeds the networks, the noise, the sampling and the training cities."""
+    threads: int = 1
+    """torch intra-op threads during `train`; 1 is fastest at batch 64 and leaves a core free."""
+    checkpoint_every: int = 25
+    """Episodes between checkpoints (and always after the last)."""
+    run_dir: str = "runs/default"
+    """Checkpoint, CSV and TensorBoard logs go here."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+    tensorboard: bool = True
+    """Also log to TensorBoard under run_dir/tb."""
+    flock_sizes: tuple[int, ...] = ()
+    """Train across flock sizes: each episode's K is drawn uniformly from these (the noise
+    generator draws it); empty: every episode uses task.num_uavs."""
+
+    def __post_init__(self) -> None:
+        check_int("TrainConfig", "episodes", self.episodes, 1)
+        check_int("TrainConfig", "time_limit", self.time_limit, 1)
+        check_choice("TrainConfig", "task_name", self.task_name, suite.ALL_TASKS)
+        check_int("TrainConfig", "seed", self.seed, 0, 999_999)
+        check_int("TrainConfig", "threads", self.threads, 1)
+        check_int("TrainConfig", "checkpoint_every", self.checkpoint_every, 1)
+        for i, k in enumerate(self.flock_sizes):
+            check_int("TrainConfig", f"flock_sizes[{i}]", k, 1)
+
+
+RESUMABLE_CHANGES = frozenset({"episodes", "progress", "tensorboard", "checkpoint_every",
+                               "run_dir"})
+"""TrainConfig fields a resumed run may change."""

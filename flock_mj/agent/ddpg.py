@@ -24,7 +24,8 @@ class UpdateInfo(NamedTuple):
 
 
 class FlockingDDPG:
-    """The learner. Parameters live in flat float32 tensors (see `networks`)."""
+    """The learner. Parameters live in flat float32 tensors (see `networks`) that autograd never
+    tracks (the backward pass is written out), so no call needs `torch.no_grad`."""
 
     def __init__(self, config: DDPGConfig, state_size: int = 17, action_size: int = 2,
                  seed: int = 0):
@@ -41,9 +42,10 @@ class FlockingDDPG:
         self.critic_target = self.critic.clone()
         self._actor_grad = torch.zeros_like(self.actor)
         self._critic_grad = torch.zeros_like(self.critic)
-        self.actor_opt = FlatAdam(self.actor, config.actor_lr, config.adam_betas, config.adam_eps)
-        self.critic_opt = FlatAdam(self.critic, config.critic_lr, config.adam_betas,
-                                   config.adam_eps, config.critic_weight_decay)
+        self.actor_opt = FlatAdam(self.actor, self._actor_grad, config.actor_lr,
+                                  config.adam_betas, config.adam_eps)
+        self.critic_opt = FlatAdam(self.critic, self._critic_grad, config.critic_lr,
+                                   config.adam_betas, config.adam_eps, config.critic_weight_decay)
         self._views()
 
     @property
@@ -53,29 +55,21 @@ class FlockingDDPG:
 
     @property
     def critic_grad(self) -> torch.Tensor:
-        """Flat critic gradient of the last `gradients` call (before weight decay is added)."""
+        """Flat critic gradient of the last `gradients` call (weight decay not included)."""
         return self._critic_grad
 
     def _views(self) -> None:
         self._a = self.actor_layout.views(self.actor)
         self._at = self.actor_layout.views(self.actor_target)
         self._ag = self.actor_layout.views(self._actor_grad)
-        self._c = self.critic_layout.views(self.critic)
-        self._ct = self.critic_layout.views(self.critic_target)
-        self._cg = self.critic_layout.views(self._critic_grad)
+        self._c = nets.critic_views(self.critic_layout, self.critic)
+        self._ct = nets.critic_views(self.critic_layout, self.critic_target)
+        self._cg = nets.critic_views(self.critic_layout, self._critic_grad)
 
-    @torch.no_grad()
     def act(self, state: np.ndarray) -> np.ndarray:
         """Deterministic actions mu(s), normalised to [-1, 1]: (K, S) float32 -> (K, A)."""
         return nets.actor_forward(self._a, torch.from_numpy(state)).action.numpy()
 
-    @torch.no_grad()
-    def q_value(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """Q(s, a) for (L, S) states and (L, A) normalised actions -> (L,)."""
-        g1 = nets.critic_hidden(self._c, torch.from_numpy(state))
-        return nets.critic_head(self._c, g1, torch.from_numpy(action))[2][:, 0].numpy()
-
-    @torch.no_grad()
     def update(self, batch: Batch) -> UpdateInfo:
         """One gradient step of actor and critic on a batch, then the soft target updates.
 
@@ -83,34 +77,32 @@ class FlockingDDPG:
         the critic before its update), then both Adam steps are applied.
         """
         info = self.gradients(batch)
-        self.actor_opt.step(self._actor_grad)
-        self.critic_opt.step(self._critic_grad)
-        self.actor_target.lerp_(self.actor, self.config.tau)
+        # The four steps touch disjoint tensors; the actor's go last, as act() reads it next.
+        self.critic_opt.step()
         self.critic_target.lerp_(self.critic, self.config.tau)
+        self.actor_opt.step()
+        self.actor_target.lerp_(self.actor, self.config.tau)
         return info
 
-    @torch.no_grad()
     def gradients(self, batch: Batch) -> UpdateInfo:
         """Computes the loss gradients of both networks into their flat gradient buffers."""
-        cfg, h1 = self.config, self.config.hidden[0]
         s, a, r, s2, not_done = batch
         n = s.shape[0]
         # Targets y = r + gamma Q'(s', mu'(s')); not_done = 0 for real terminations only.
-        a2 = nets.actor_forward(self._at, s2).action
-        q2 = nets.critic_head(self._ct, nets.critic_hidden(self._ct, s2), a2)[2]
-        y = torch.addcmul(r, not_done, q2, value=cfg.gamma)
-        # Critic on the stored actions, and on the actor's actions for the policy gradient.
-        g1 = nets.critic_hidden(self._c, s)
-        z, g2, q = nets.critic_head(self._c, g1, a)
+        q2 = nets.critic_forward(self._ct, s2, nets.actor_forward(self._at, s2).action).q
+        y = torch.addcmul(r, not_done, q2, value=self.config.gamma)
+        # Critic on the stored actions and on the actor's, sharing the state-only products.
+        g1, pre2 = nets.critic_state_part(self._c, s)
+        critic = nets.critic_action_part(self._c, g1, pre2, a)
         pi = nets.actor_forward(self._a, s)
-        _, g2_pi, q_pi = nets.critic_head(self._c, g1, pi.action)
+        critic_pi = nets.critic_action_part(self._c, g1, pre2, pi.action)
         # Actor: minimise -mean Q(s, mu(s)).
-        d_action = nets.action_gradient(self._c, g2_pi, torch.full((n, 1), -1.0 / n), h1)
+        d_action = nets.action_gradient(self._c, critic_pi, -1.0 / n)
         nets.actor_backward(self._a, self._ag, s, pi, d_action)
         # Critic: minimise mean (Q(s, a) - y)^2.
-        err = q - y
-        nets.critic_backward(self._c, self._cg, s, g1, z, g2, err * (2.0 / n))
-        return UpdateInfo(err.square().mean(), -q_pi.mean(), q.mean())
+        err = critic.q - y
+        nets.critic_backward(self._c, self._cg, s, a, critic, err * (2.0 / n))
+        return UpdateInfo(err.square().mean(), -critic_pi.q.mean(), critic.q.mean())
 
     # ------------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, object]:

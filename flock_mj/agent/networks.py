@@ -1,10 +1,12 @@
 """Actor and critic of §3.1 as flat parameter vectors with hand-written forward and backward passes.
 
 Actor: state -> 300 -> 400 -> action (ReLU, ReLU, tanh). Critic: state -> 300, then
-concat(300, action) -> 400, then 1 (ReLU, ReLU, linear). Keeping each network in one flat tensor
-lets one fused Adam step and one lerp soft update cover all of its parameters; the hand-written
-backward pass skips autograd's per-op bookkeeping, which dominates at batch 64 (MUJOCO-FACTS).
-`tests/test_agent.py` checks these gradients against autograd on `reference.py`'s modules.
+concat(300, action) -> 400, then 1 (ReLU, ReLU, linear). Each network lives in one flat tensor,
+so that one fused Adam call and one lerp soft update cover all of its parameters.
+Why hand-written backprop: at batch 64 an update is mostly per-op overhead, and autograd's
+bookkeeping made the plain eager DDPG of the same networks about 2x slower per update
+(`python scripts/benchmark_train.py --only update`). `tests/test_agent.py` checks these gradients
+against autograd on `reference.py`'s modules.
 """
 
 from __future__ import annotations
@@ -45,6 +47,15 @@ def critic_layout(state: int, hidden: tuple[int, int], action: int) -> Layout:
                    "w3": (h2, 1), "b3": (1,)})
 
 
+def critic_views(layout: Layout, flat: torch.Tensor) -> dict[str, torch.Tensor]:
+    """`layout.views(flat)` plus "w2_state" and "w2_action": the rows of w2 that multiply the
+    first hidden layer and the action (split once here, not at every pass)."""
+    views = layout.views(flat)
+    h1 = views["w1"].shape[1]
+    views["w2_state"], views["w2_action"] = views["w2"][:h1], views["w2"][h1:]
+    return views
+
+
 def initialise(flat: torch.Tensor, layout: Layout, final_init: float,
                generator: torch.Generator) -> None:
     """DDPG §7: hidden layers U(+-1/sqrt(fan_in)), the final layer U(+-final_init)."""
@@ -62,6 +73,15 @@ class ActorPass(NamedTuple):
     action: torch.Tensor
 
 
+class CriticPass(NamedTuple):
+    g1: torch.Tensor
+    """(L, H1) first hidden layer, which sees the state only."""
+    g2: torch.Tensor
+    """(L, H2) second hidden layer."""
+    q: torch.Tensor
+    """(L, 1) Q(s, a)."""
+
+
 def actor_forward(p: dict[str, torch.Tensor], state: torch.Tensor) -> ActorPass:
     """Actor activations; `action` is tanh-squashed to [-1, 1] (normalised units)."""
     h1 = torch.addmm(p["b1"], state, p["w1"]).relu_()
@@ -69,17 +89,34 @@ def actor_forward(p: dict[str, torch.Tensor], state: torch.Tensor) -> ActorPass:
     return ActorPass(h1, h2, torch.addmm(p["b3"], h2, p["w3"]).tanh_())
 
 
-def critic_hidden(p: dict[str, torch.Tensor], state: torch.Tensor) -> torch.Tensor:
-    """The critic's first hidden layer, which sees the state only."""
-    return torch.addmm(p["b1"], state, p["w1"]).relu_()
+def critic_state_part(p: dict[str, torch.Tensor], state: torch.Tensor
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(g1, b2 + g1 W2[:H1]): the first layer and the action-free part of the second.
+
+    The second layer's input is concat(g1, action); splitting its product lets two actions on
+    the same states (the stored one and mu(s)) share the large (L, H1) x (H1, H2) product.
+    """
+    g1 = torch.addmm(p["b1"], state, p["w1"]).relu_()
+    return g1, torch.addmm(p["b2"], g1, p["w2_state"])
 
 
-def critic_head(p: dict[str, torch.Tensor], g1: torch.Tensor, action: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """From the first hidden layer and the action: (concat input, second hidden layer, Q)."""
-    z = torch.cat((g1, action), dim=1)
-    g2 = torch.addmm(p["b2"], z, p["w2"]).relu_()
-    return z, g2, torch.addmm(p["b3"], g2, p["w3"])
+def critic_action_part(p: dict[str, torch.Tensor], g1: torch.Tensor, pre2: torch.Tensor,
+                       action: torch.Tensor) -> CriticPass:
+    """Finishes the critic for `action` (L, A) from `critic_state_part`'s outputs."""
+    g2 = torch.addmm(pre2, action, p["w2_action"]).relu_()
+    return CriticPass(g1, g2, torch.addmm(p["b3"], g2, p["w3"]))
+
+
+def critic_forward(p: dict[str, torch.Tensor], state: torch.Tensor, action: torch.Tensor
+                   ) -> CriticPass:
+    """Critic activations for (L, S) states and (L, A) normalised actions."""
+    return critic_action_part(p, *critic_state_part(p, state), action)
+
+
+def relu_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """`grad` where the ReLU output `out` is positive, else 0: one pass, where `grad * (out > 0)`
+    builds and converts a bool mask (65 against 8 us at (64, 400) on this machine)."""
+    return torch.ops.aten.threshold_backward(grad, out, 0.0)
 
 
 def actor_backward(p: dict[str, torch.Tensor], g: dict[str, torch.Tensor], state: torch.Tensor,
@@ -88,31 +125,29 @@ def actor_backward(p: dict[str, torch.Tensor], g: dict[str, torch.Tensor], state
     dz3 = d_action * (1.0 - fwd.action * fwd.action)
     torch.mm(fwd.h2.t(), dz3, out=g["w3"])
     torch.sum(dz3, 0, out=g["b3"])
-    dh2 = torch.mm(dz3, p["w3"].t()).mul_(fwd.h2 > 0)
+    dh2 = relu_grad(torch.mm(dz3, p["w3"].t()), fwd.h2)
     torch.mm(fwd.h1.t(), dh2, out=g["w2"])
     torch.sum(dh2, 0, out=g["b2"])
-    dh1 = torch.mm(dh2, p["w2"].t()).mul_(fwd.h1 > 0)
+    dh1 = relu_grad(torch.mm(dh2, p["w2"].t()), fwd.h1)
     torch.mm(state.t(), dh1, out=g["w1"])
     torch.sum(dh1, 0, out=g["b1"])
 
 
 def critic_backward(p: dict[str, torch.Tensor], g: dict[str, torch.Tensor], state: torch.Tensor,
-                    g1: torch.Tensor, z: torch.Tensor, g2: torch.Tensor, d_q: torch.Tensor
-                    ) -> None:
+                    action: torch.Tensor, fwd: CriticPass, d_q: torch.Tensor) -> None:
     """Writes d(loss)/d(critic parameters) into the views `g`, given d(loss)/dQ (L, 1)."""
-    torch.mm(g2.t(), d_q, out=g["w3"])
+    torch.mm(fwd.g2.t(), d_q, out=g["w3"])
     torch.sum(d_q, 0, out=g["b3"])
-    dg2 = torch.mm(d_q, p["w3"].t()).mul_(g2 > 0)
-    torch.mm(z.t(), dg2, out=g["w2"])
+    dg2 = relu_grad(d_q * p["w3"].view(1, -1), fwd.g2)  # (L, 1) x (1, H2): an outer product
+    torch.mm(fwd.g1.t(), dg2, out=g["w2_state"])
+    torch.mm(action.t(), dg2, out=g["w2_action"])
     torch.sum(dg2, 0, out=g["b2"])
-    h1 = g1.shape[1]
-    dg1 = torch.mm(dg2, p["w2"][:h1].t()).mul_(g1 > 0)
+    dg1 = relu_grad(torch.mm(dg2, p["w2_state"].t()), fwd.g1)
     torch.mm(state.t(), dg1, out=g["w1"])
     torch.sum(dg1, 0, out=g["b1"])
 
 
-def action_gradient(p: dict[str, torch.Tensor], g2: torch.Tensor, d_q: torch.Tensor,
-                    hidden1: int) -> torch.Tensor:
-    """dQ/d(action) (L, A) for the critic pass that produced `g2`, scaled by `d_q` (L, 1)."""
-    dg2 = torch.mm(d_q, p["w3"].t()).mul_(g2 > 0)
-    return torch.mm(dg2, p["w2"][hidden1:].t())
+def action_gradient(p: dict[str, torch.Tensor], fwd: CriticPass, d_q: float) -> torch.Tensor:
+    """d_q * dQ/d(action) (L, A) for the critic pass `fwd`, with the same scale for every row."""
+    dg2 = relu_grad(p["w3"].view(1, -1) * d_q, fwd.g2)  # broadcast over the L rows
+    return torch.mm(dg2, p["w2_action"].t())

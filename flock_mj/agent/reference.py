@@ -1,8 +1,10 @@
-"""A plain eager-PyTorch DDPG of the same networks: the benchmark baseline and the gradient
-oracle.
+"""Baselines and oracles: a plain eager-PyTorch DDPG of the same networks (the gradient oracle and
+a benchmark baseline) and the hand-written flat Adam that `adam.FlatAdam` replaced.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -60,14 +62,21 @@ class PlainDDPG:
 
     def __init__(self, config: DDPGConfig, state_size: int = 17, action_size: int = 2,
                  seed: int = 0):
-        torch.manual_seed(seed)
         self.config = config
         self.actor = Actor(state_size, config.hidden, action_size)
         self.critic = Critic(state_size, config.hidden, action_size)
         self.actor_target = Actor(state_size, config.hidden, action_size)
         self.critic_target = Critic(state_size, config.hidden, action_size)
-        self.actor_target.load_state_dict(self.actor.state_dict())
-        self.critic_target.load_state_dict(self.critic.state_dict())
+        # The same initial weights as FlockingDDPG(config, seed=seed), from a local generator.
+        gen = torch.Generator().manual_seed(seed)
+        actor_layout = nets.actor_layout(state_size, config.hidden, action_size)
+        critic_layout = nets.critic_layout(state_size, config.hidden, action_size)
+        for modules, layout in (((self.actor, self.actor_target), actor_layout),
+                                ((self.critic, self.critic_target), critic_layout)):
+            flat = torch.zeros(layout.size)
+            nets.initialise(flat, layout, config.final_init, gen)
+            for module in modules:
+                load_flat(module, flat, layout)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr,
                                            weight_decay=config.critic_weight_decay)
@@ -94,3 +103,33 @@ class PlainDDPG:
             for net, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
                 for p, tp in zip(net.parameters(), target.parameters(), strict=True):
                     tp.mul_(1.0 - tau).add_(p, alpha=tau)
+
+
+class HandWrittenAdam:
+    """torch.optim.Adam's single-tensor update rule for one flat tensor, in seven in-place ops.
+
+    flock_mj's optimiser until the fused kernel (`adam.FlatAdam`) measured faster; kept as the
+    baseline of `scripts/benchmark_train.py --only adam`.
+    """
+
+    def __init__(self, param: torch.Tensor, lr: float, betas: tuple[float, float], eps: float,
+                 weight_decay: float = 0.0):
+        self.param = param
+        self.lr, self.betas, self.eps, self.weight_decay = lr, betas, eps, weight_decay
+        self.m = torch.zeros_like(param)
+        self.v = torch.zeros_like(param)
+        self.steps = 0
+        self._denom = torch.empty_like(param)
+
+    def step(self, grad: torch.Tensor) -> None:
+        """One step; adds the weight decay to `grad` in place."""
+        b1, b2 = self.betas
+        self.steps += 1
+        if self.weight_decay:
+            grad.add_(self.param, alpha=self.weight_decay)
+        self.m.lerp_(grad, 1.0 - b1)
+        self.v.mul_(b2).addcmul_(grad, grad, value=1.0 - b2)
+        bias1 = 1.0 - b1 ** self.steps
+        bias2_sqrt = math.sqrt(1.0 - b2 ** self.steps)
+        torch.sqrt(self.v, out=self._denom).div_(bias2_sqrt).add_(self.eps)
+        self.param.addcdiv_(self.m, self._denom, value=-self.lr / bias1)

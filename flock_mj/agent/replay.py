@@ -1,4 +1,9 @@
-"""The shared replay memory: a preallocated ring buffer of per-UAV transitions."""
+"""The shared replay memory: a preallocated ring buffer of per-UAV transitions.
+
+A ring of rows rather than a library buffer: each environment step stores a variable number of
+transitions (only the UAVs flying before the step), which step-indexed buffers such as SB3's
+(one row per environment per step) cannot hold.
+"""
 
 from __future__ import annotations
 
@@ -24,17 +29,27 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """Fixed-capacity memory; when full, new transitions overwrite the oldest."""
+    """Fixed-capacity memory; when full, new transitions overwrite the oldest.
+
+    All fields share one (capacity, 2S + A + 2) float32 table, so that sampling is one row gather;
+    `state`, `action`, `reward`, `next_state` and `not_done` are column views of it.
+    """
 
     FIELDS = ("state", "action", "reward", "next_state", "not_done")
 
     def __init__(self, capacity: int, state_size: int, action_size: int):
         self.capacity = capacity
-        self.state = np.zeros((capacity, state_size), np.float32)
-        self.action = np.zeros((capacity, action_size), np.float32)
-        self.reward = np.zeros((capacity, 1), np.float32)
-        self.next_state = np.zeros((capacity, state_size), np.float32)
-        self.not_done = np.zeros((capacity, 1), np.float32)
+        widths = (state_size, action_size, 1, state_size, 1)
+        self._table = np.zeros((capacity, sum(widths)), np.float32)
+        self._widths = widths
+        edges = np.cumsum((0, *widths)).tolist()
+        self._columns = {f: slice(a, b)
+                         for f, a, b in zip(self.FIELDS, edges[:-1], edges[1:], strict=True)}
+        self.state = self._table[:, self._columns["state"]]
+        self.action = self._table[:, self._columns["action"]]
+        self.reward = self._table[:, self._columns["reward"]]
+        self.next_state = self._table[:, self._columns["next_state"]]
+        self.not_done = self._table[:, self._columns["not_done"]]
         self.ptr = 0
         self.size = 0
 
@@ -43,20 +58,34 @@ class ReplayBuffer:
 
     def add(self, state: np.ndarray, action: np.ndarray, reward: np.ndarray,
             next_state: np.ndarray, done: np.ndarray) -> None:
-        """Stores n transitions at once: (n, S), (n, A), (n,), (n, S), (n,) bool."""
+        """Stores n transitions at once: (n, S), (n, A), (n,), (n, S), (n,) bool.
+
+        `done` marks a real termination (arrival or crash: not bootstrapped); a time-limit
+        truncation is not done.
+        """
         n = len(state)
-        idx = (self.ptr + np.arange(n)) % self.capacity
-        self.state[idx] = state
-        self.action[idx] = action
-        self.reward[idx, 0] = reward
-        self.next_state[idx] = next_state
-        self.not_done[idx, 0] = 1.0 - done
-        self.ptr = int((self.ptr + n) % self.capacity)
+        if n > self.capacity:  # only the newest `capacity` rows would survive
+            keep = slice(n - self.capacity, n)
+            self.ptr = (self.ptr + n - self.capacity) % self.capacity
+            state, action, reward = state[keep], action[keep], reward[keep]
+            next_state, done, n = next_state[keep], done[keep], self.capacity
+        first = min(n, self.capacity - self.ptr)
+        for rows, src in ((slice(self.ptr, self.ptr + first), slice(0, first)),
+                          (slice(0, n - first), slice(first, n))):
+            if rows.start == rows.stop:
+                continue
+            self.state[rows] = state[src]
+            self.action[rows] = action[src]
+            self.reward[rows, 0] = reward[src]
+            self.next_state[rows] = next_state[src]
+            self.not_done[rows, 0] = 1.0 - done[src]
+        self.ptr = (self.ptr + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
-        idx = rng.integers(0, self.size, size=batch_size)
-        return Batch(*(torch.from_numpy(getattr(self, f)[idx]) for f in self.FIELDS))
+        """`batch_size` rows drawn uniformly with replacement; the fields are views of one copy."""
+        rows = self._table.take(rng.integers(0, self.size, size=batch_size), axis=0)
+        return Batch(*torch.from_numpy(rows).split(self._widths, dim=1))
 
     def state_dict(self) -> dict[str, torch.Tensor | int]:
         out: dict[str, torch.Tensor | int] = {
