@@ -73,14 +73,15 @@ def run_episodes(policy: Policy, task_name: str, task: Mapping[str, Any], seeds:
     for b in range(n):
         start(b)
     obs = venv.observation()
-    for b in range(n):
-        if meters[b] is not None:
-            meters[b].observe({key: value[b] for key, value in obs.items()})
+    for b, first in enumerate(meters):
+        if first is not None:
+            first.observe({key: value[b] for key, value in obs.items()})
     act = batched(policy) if fresh is None else _per_flock(policies)
     try:
         while any(m is not None for m in meters):
             ts = venv.step(act(obs))
             obs, totals = ts.observation, venv.reward_term_totals()
+            assert ts.reward is not None  # only reset() returns None
             restarted = False
             for b, meter in enumerate(meters):
                 if meter is None:
