@@ -1,5 +1,5 @@
-"""`load_policy`: controllers by name ("greedy", "random", "classic", shipped policies) or
-checkpoint path.
+"""`load_policy`: controllers by name ("greedy", "random", "classic", "classic_scaled", the
+shipped policies), a checkpoint path, or an exported .onnx file.
 """
 
 from __future__ import annotations
@@ -13,8 +13,10 @@ from flock_mj.evaluation.rollout import Policy
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
 SHIPPED = {"protocol1": ASSETS / "policies" / "protocol1.pt",
-           "protocol2": ASSETS / "policies" / "protocol2.pt"}
-"""Policies trained by `scripts/train.py` and committed under assets/policies/."""
+           "protocol2": ASSETS / "policies" / "protocol2.pt",
+           "swarm": ASSETS / "policies" / "swarm.pt"}
+"""Policies trained by `scripts/train.py` and committed under assets/policies/: the paper's
+Protocol I and II (3 UAVs), and the large-flock policy (`--preset swarm`, 3-20 UAVs)."""
 
 
 def _greedy(**kwargs: Any) -> Policy:
@@ -35,8 +37,14 @@ def _classic(**kwargs: Any) -> Policy:
     return ClassicFlocking(**kwargs)
 
 
+def _classic_scaled(**kwargs: Any) -> Policy:
+    from flock_mj.baselines.classic_scaled import ScaledClassicFlocking
+
+    return ScaledClassicFlocking(**kwargs)
+
+
 SCRIPTED: dict[str, Callable[..., Policy]] = {
-    "greedy": _greedy, "random": _random, "classic": _classic,
+    "greedy": _greedy, "random": _random, "classic": _classic, "classic_scaled": _classic_scaled,
 }
 NAMES = (*SCRIPTED, *SHIPPED)
 

@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from flock_mj.agent.presets import PRESETS, merged, preset
 from flock_mj.agent.training import TrainConfig, train_config
 from flock_mj.cli import add_config_flags, config_values
 from flock_mj.errors import ConfigError
@@ -39,6 +40,8 @@ def _parser() -> argparse.ArgumentParser:
                         "(default RUN_DIR/seeds)")
     parser.add_argument("--ship", default=None,
                         help="copy the shipped seed's policy (median by K=7 success) here")
+    parser.add_argument("--preset", default=None, choices=sorted(PRESETS),
+                        help="start from a named configuration (flags refine it)")
     distributed.add_ray_flags(parser)
     add_config_flags(parser, TrainConfig)
     return parser
@@ -49,7 +52,7 @@ def main() -> None:
     values = config_values(args)
     if "seed" in values:
         raise ConfigError("--seed is one run; give the seeds with --seeds")
-    base = train_config(values)
+    base = train_config(merged(preset(args.preset), values))
     runs = seeds.seed_runs(base, args.seeds, args.resume)  # every check before any work
     ray = distributed.ray_config(args)
     start = time.perf_counter()

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 import flock_mj
-from flock_mj.baselines.classic import ClassicFlocking, bump, phi, sigma_norm
+from flock_mj.baselines.classic import ClassicConfig, ClassicFlocking, bump, phi, sigma_norm
+from flock_mj.baselines.classic_scaled import ScaledClassicFlocking, scaled_config
 from flock_mj.baselines.controllers import GreedyController
 from flock_mj.env import task as task_module
 from flock_mj.env.world import City
@@ -152,3 +154,59 @@ def test_its_rays_point_where_the_environments_rangefinders_do():
         push = policy.beta(ranges, heading, np.zeros((1, 2)))[0]
         look = d.site_xmat[m.site(f"uav_0/rf_{j}").id].reshape(3, 3)[:2, 2]
         assert np.dot(push, look) / np.linalg.norm(push) == pytest.approx(-1.0, abs=1e-9)
+
+
+# ----------------------------------------------------------------------------------------------
+# classic_scaled: the gains tuned per flock size
+TUNED: dict[int, dict[str, float]] = {
+    10: {},
+    20: {},
+    50: {},
+}
+"""The gains classic_scaled's docstring reports as tuned at each size, written out here."""
+
+
+@pytest.mark.parametrize(("k", "tuned"), [
+    (1, 3), (3, 3), (7, 3), (8, 10), (10, 10), (14, 10), (15, 20), (20, 20), (31, 20),
+    (32, 50), (50, 50), (200, 50),
+])
+def test_classic_scaled_picks_the_gains_tuned_nearest_its_flock_size(k, tuned):
+    expected = ClassicConfig() if tuned == 3 else dataclasses.replace(ClassicConfig(),
+                                                                      **TUNED[tuned])
+    assert scaled_config(k) == expected
+    policy = flock_mj.load_policy("classic_scaled")
+    assert isinstance(policy, ScaledClassicFlocking)
+    assert policy.controller(k).config == expected
+
+
+def test_classic_scaled_acts_as_classic_with_those_gains_and_classic_is_unchanged():
+    rng = np.random.default_rng(0)
+    scaled = flock_mj.load_policy("classic_scaled")
+    for k in (3, 10, 20, 50):
+        obs = _obs(rng.uniform(0.0, 150.0, (k, 2)), rng.uniform(-np.pi, np.pi, k),
+                   rng.uniform(2.0, 8.0, k), ranges=rng.uniform(5.0, 100.0, (k, 9)))
+        np.testing.assert_array_equal(scaled(obs), ClassicFlocking(scaled_config(k))(obs))
+    # The K <= 7 tuning is the "classic" policy's, at every size.
+    classic = flock_mj.load_policy("classic")
+    assert isinstance(classic, ClassicFlocking) and classic.config == ClassicConfig()
+    assert ClassicConfig().sensing_radius == 80.0 and ClassicConfig().c1_alpha == 0.3
+
+
+def test_classic_scaled_rejects_bad_sizes_and_tables_by_name():
+    with pytest.raises(flock_mj.ConfigError, match="num_uavs"):
+        scaled_config(0)
+    with pytest.raises(flock_mj.ConfigError, match="increasing"):
+        scaled_config(20, ((15, {}), (8, {})))
+    with pytest.raises(flock_mj.ConfigError, match="no_such_gain"):
+        scaled_config(20, ((8, {"no_such_gain": 1.0}),))
+    with pytest.raises(flock_mj.ConfigError, match="sensing_radius"):
+        scaled_config(20, ((8, {"sensing_radius": -1.0}),))
+    with pytest.raises(flock_mj.ConfigError):
+        flock_mj.load_policy("classic_scaled", c1_beta=1.0)
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_classic_scaled_flies_twenty_uavs_to_the_target_without_collisions(seed):
+    env = flock_mj.load("navigate_open", {"num_uavs": 20, "random": seed})
+    result, _ = run_episode(env, flock_mj.load_policy("classic_scaled"), seed)
+    assert result.success and result.collided == 0

@@ -70,3 +70,32 @@ def test_cohesion_uses_the_tasks_too_far_radius(too_far: float) -> None:
     assert rec is not None
     assert result.cohesion == pytest.approx(_cohesion(rec, too_far))
     assert result.cohesion != pytest.approx(_cohesion(rec, 62.0 - too_far))  # it matters here
+
+
+def test_smoothness_metrics_against_the_applied_actions() -> None:
+    """Steering change and speed change recomputed from the actions the UAVs flew."""
+    import numpy as np
+
+    import flock_mj
+    from flock_mj.evaluation.rollout import EpisodeMeter
+
+    env = flock_mj.load("navigate_open", {"num_uavs": 3, "random": 4}, {"time_limit": 30})
+    rng = np.random.default_rng(4)
+    actions = np.stack([rng.uniform(-0.5, 0.5, (30, 3)), rng.uniform(-0.8, 0.8, (30, 3))], -1)
+    ts = env.reset()
+    meter = EpisodeMeter(3, 50.0)
+    meter.observe(ts.observation)
+    speeds = [ts.observation["speed"]]
+    for a in actions:
+        ts = env.step(a)
+        meter.step(ts.observation, ts.reward, env.task.reward_term_totals())
+        speeds.append(ts.observation["speed"])
+        if ts.last():
+            break
+    n = len(speeds) - 1
+    assert env.task.outcome().finish_step.max() < 0  # nobody finished: every row counts
+    expected_steer = np.abs(np.diff(actions[:n, :, 0], axis=0)).mean()
+    expected_speed = np.abs(np.diff(np.array(speeds), axis=0)).mean()
+    result = meter.result(env.task.outcome(), n)
+    assert result.steer_change == pytest.approx(expected_steer, rel=1e-9)
+    assert result.speed_change == pytest.approx(expected_speed, rel=1e-9)

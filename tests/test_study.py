@@ -70,7 +70,8 @@ def test_tiny_study_matches_its_episodes_and_resumes(tmp_path):
         cols = [c.strip() for c in row.strip("|").split("|")]
         assert cols[0] == cell.policy and int(cols[2]) == cell.num_uavs
         assert cols[4].startswith(f"{100 * cell.success_rate:.1f}%")
-        assert cols[5] == f"{100 * cell.crash_rate:.1f}%"
+        assert cols[5] == f"{100 * cell.arrival_rate:.1f}%"
+        assert cols[6] == f"{100 * cell.crash_rate:.1f}%"
     # Resume: a saved cell is reused, not recomputed (its file is left untouched).
     stamp = cell_path(out, "greedy", 2).stat().st_mtime_ns
     again = run_study(out, controllers=["greedy"], sizes=[2], episodes=3,

@@ -211,7 +211,8 @@ def load_cell(path: Path, episodes: int, seed_start: int) -> Cell | None:
     if not path.exists():
         return None
     saved = json.loads(path.read_text())
-    if saved["episodes"] != episodes or saved["seeds"][0] != seed_start:
+    stale = not {f.name for f in dataclasses.fields(Cell)} <= set(saved)  # an older format
+    if stale or saved["episodes"] != episodes or saved["seeds"][0] != seed_start:
         return None
     values = {f.name: saved[f.name] for f in dataclasses.fields(Cell)}
     values["success_ci"] = tuple(values["success_ci"])

@@ -16,7 +16,8 @@ def markdown_table(cells: Sequence[Cell], paper: dict[tuple[str, int], float] | 
     head = ["policy", "protocol", "K", "episodes", "success [95% CI]"]
     if paper:
         head.append("paper")
-    head += ["crash", "UAV-UAV", "arrival step", "NN dist (m)", "cohesion"]
+    head += ["arrived", "crash", "UAV-UAV", "arrival step", "NN dist (m)", "cohesion",
+             "d steer (rad)", "d speed (m/s)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c in cells:
         row = [c.policy, c.protocol, str(c.num_uavs), str(c.episodes),
@@ -25,8 +26,10 @@ def markdown_table(cells: Sequence[Cell], paper: dict[tuple[str, int], float] | 
         if paper:
             ref = paper.get((c.policy, c.num_uavs))
             row.append(f"{ref:.0f}%" if ref is not None else "-")
-        row += [f"{100 * c.crash_rate:.1f}%", f"{100 * c.collision_rate:.1f}%",
-                f"{c.mean_arrival_time:.0f}", f"{c.mean_nn_distance:.1f}", f"{c.cohesion:.2f}"]
+        row += [f"{100 * c.arrival_rate:.1f}%", f"{100 * c.crash_rate:.1f}%",
+                f"{100 * c.collision_rate:.1f}%", f"{c.mean_arrival_time:.0f}",
+                f"{c.mean_nn_distance:.1f}", f"{c.cohesion:.2f}", f"{c.steer_change:.3f}",
+                f"{c.speed_change:.2f}"]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
 

@@ -46,6 +46,11 @@ class EpisodeResult:
     """Undiscounted return per UAV, averaged over UAVs."""
     term_returns: dict[str, float]
     """Each reward term summed over the episode, averaged over UAVs."""
+    steer_change: float = float("nan")
+    """Control smoothness: mean |change of steering| between consecutive steps, rad, over the
+    UAVs flying in both (the steering a step applied is its heading change)."""
+    speed_change: float = float("nan")
+    """Mean |change of speed| per step, m/s, over the UAVs flying before and after it."""
 
 
 @dataclasses.dataclass
@@ -117,10 +122,13 @@ class EpisodeMeter:
         self.nn_sum, self.nn_count, self.connected, self.multi = 0.0, 0, 0, 0
         self.terms = np.zeros(len(rewards.TERMS))
         self.returns = np.zeros(num_uavs)
+        self.smooth = np.zeros(4)  # sum |d steer|, count, sum |d speed|, count
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def observe(self, obs: Mapping[str, np.ndarray]) -> None:
         """Adds the flock state of one observation (the reset's or a step's)."""
         active = obs["active"] > 0.5
+        self._smoothness(np.asarray(obs["heading"]), np.asarray(obs["speed"]), active)
         if self.record:
             self.frames.append((obs["position"], obs["heading"], obs["speed"], active))
         if active.sum() >= 2:
@@ -130,6 +138,25 @@ class EpisodeMeter:
             self.multi += 1
             self.connected += metrics.is_connected(obs["position"][active],
                                                    self.cohesion_radius)
+
+    def _smoothness(self, heading: np.ndarray, speed: np.ndarray, active: np.ndarray) -> None:
+        """Accumulates |change of steering| and |change of speed| of the UAVs still flying.
+
+        A UAV's steering at a step is its heading change (wrapped); it enters the steering
+        change once it flew the two steps compared. A UAV that finished at this step moved, so
+        its last step counts; from then on it is left out.
+        """
+        if self._last is not None:
+            prev_heading, prev_speed, prev_steer, prev_active = self._last
+            steer = np.angle(np.exp(1j * (heading - prev_heading)))
+            flew = prev_active
+            both = flew & ~np.isnan(prev_steer)
+            self.smooth += (np.abs(steer - prev_steer)[both].sum(), both.sum(),
+                            np.abs(speed - prev_speed)[flew].sum(), flew.sum())
+            steer = np.where(flew, steer, np.nan)
+        else:
+            steer = np.full(len(heading), np.nan)
+        self._last = (heading.copy(), speed.copy(), steer, active.copy())
 
     def step(self, obs: Mapping[str, np.ndarray], reward: np.ndarray, term_totals: np.ndarray
              ) -> None:
@@ -153,6 +180,8 @@ class EpisodeMeter:
             cohesion=self.connected / self.multi if self.multi else nan,
             mean_return=float(self.returns.mean()),
             term_returns={n: float(v / k) for n, v in zip(rewards.TERMS, self.terms, strict=True)},
+            steer_change=self.smooth[0] / self.smooth[1] if self.smooth[1] else nan,
+            speed_change=self.smooth[2] / self.smooth[3] if self.smooth[3] else nan,
         )
 
     def recording(self, env: FlockEnvironment, outcome: Outcome, seed: int = -1) -> Recording:

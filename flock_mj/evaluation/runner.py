@@ -50,6 +50,12 @@ class Cell:
     mean_return: float
     seeds: tuple[int, int]
     """First and last seed used."""
+    arrival_rate: float = float("nan")
+    """Fraction of UAVs that arrived (per-UAV arrival rate)."""
+    steer_change: float = float("nan")
+    """Mean |change of steering| per step, rad (control smoothness)."""
+    speed_change: float = float("nan")
+    """Mean |change of speed| per step, m/s."""
 
 
 def policy_task(policy: str) -> dict[str, Any]:
@@ -149,7 +155,9 @@ def summarise(policy: str, protocol: str, results: Sequence[EpisodeResult | dict
                 sum(r["crashed"] for r in rows) / (n * k),
                 sum(r["collided"] for r in rows) / (n * k),
                 mean("mean_arrival_time"), mean("mean_nn_distance"), mean("cohesion"),
-                mean("mean_return"), (min(seeds), max(seeds)))
+                mean("mean_return"), (min(seeds), max(seeds)),
+                sum(r["arrived"] for r in rows) / (n * k), mean("steer_change"),
+                mean("speed_change"))
 
 
 def evaluation_jobs(

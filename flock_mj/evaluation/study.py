@@ -11,7 +11,8 @@ from pathlib import Path
 from flock_mj.evaluation.report import markdown_table
 from flock_mj.evaluation.runner import EVAL_SEED_START, Cell, evaluate
 
-CONTROLLERS = ("protocol1", "protocol2", "classic", "greedy", "random")
+CONTROLLERS = ("protocol1", "protocol2", "swarm", "classic", "classic_scaled", "greedy",
+               "random")
 SIZES = (3, 5, 7, 10, 20, 50)
 
 
@@ -43,7 +44,8 @@ def run_study(
             path = cell_path(out, policy, k)
             if path.exists():
                 saved = json.loads(path.read_text())
-                if saved["episodes"] == episodes and saved["seeds"][0] == seed_start:
+                current = {f.name for f in dataclasses.fields(Cell)} <= set(saved)
+                if current and saved["episodes"] == episodes and saved["seeds"][0] == seed_start:
                     cells.append(_cell(saved))
                     continue
             start = time.perf_counter()
