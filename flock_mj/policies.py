@@ -46,7 +46,9 @@ def _classic_scaled(**kwargs: Any) -> Policy:
 SCRIPTED: dict[str, Callable[..., Policy]] = {
     "greedy": _greedy, "random": _random, "classic": _classic, "classic_scaled": _classic_scaled,
 }
-NAMES = (*SCRIPTED, *SHIPPED)
+SAFE = {"swarm_safe": "swarm", "protocol1_safe": "protocol1"}
+"""Shipped policies wrapped in the rangefinder safety layer (`baselines.safety`), by name."""
+NAMES = (*SCRIPTED, *SHIPPED, *SAFE)
 
 
 def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
@@ -73,6 +75,12 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
         from flock_mj.adapters.onnx import OnnxPolicy
 
         return OnnxPolicy(name)
+    if name in SAFE:
+        from flock_mj.agent.policy import ActorPolicy
+        from flock_mj.baselines.safety import SafetyLayer
+
+        inner = ActorPolicy.from_checkpoint(SHIPPED[SAFE[name]])
+        return SafetyLayer(inner, inner.task_config.uav)
     path = SHIPPED.get(name, Path(name))
     if not path.exists():
         raise CheckpointError(f"no policy {name!r}: not one of {list(NAMES)} and no file {path}")

@@ -20,6 +20,9 @@ class ActorPolicy:
     """policy(observation) -> (K, 2) action, for any K: the paper's MLP on observation["state"],
     or the deep-sets actor on the state and the k-nearest neighbourhood."""
 
+    per_uav = True
+    """Each UAV's action depends on its own observation rows only (batchable)."""
+
     def __init__(self, actor: np.ndarray, agent: DDPGConfig, task: TaskConfig,
                  meta: Mapping[str, Any] | None = None):
         self._flat = torch.from_numpy(np.array(actor, dtype=np.float32))

@@ -17,15 +17,14 @@ BatchPolicy = Callable[[Mapping[str, np.ndarray]], np.ndarray]
 
 
 def batched(policy: Policy) -> BatchPolicy:
-    """A batch policy from a per-flock one: learned actors take every UAV of every flock in one
-    call (their rows are independent); scripted controllers, which read flock-wide keys such as
-    the target, are called flock by flock."""
-    batch_call = getattr(policy, "normalised", None)
-    if batch_call is not None and hasattr(policy, "task_kwargs"):
+    """A batch policy from a per-flock one: policies whose rows are independent (`per_uav`:
+    learned actors, the safety layer) take every UAV of every flock in one call; scripted
+    controllers, which read flock-wide keys such as the target, are called flock by flock."""
+    if getattr(policy, "per_uav", False):
         def learned(obs: Mapping[str, np.ndarray]) -> np.ndarray:
             b, k = obs["state"].shape[:2]
             flat = {key: value.reshape(b * k, *value.shape[2:]) for key, value in obs.items()
-                    if key in ("state", "neighbours", "neighbour_mask")}
+                    if value.shape[:2] == (b, k)}
             return np.asarray(policy(flat)).reshape(b, k, 2)
         return learned
 

@@ -13,10 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from flock_mj.config import check_int, to_dict
+from flock_mj.config import check_int
 from flock_mj.env import suite
 from flock_mj.env.suite import FlockEnvironment
-from flock_mj.env.task import TaskConfig
 from flock_mj.errors import ConfigError
 from flock_mj.evaluation import metrics
 from flock_mj.evaluation.batched import run_episodes
@@ -65,8 +64,7 @@ def policy_task(policy: str) -> dict[str, Any]:
 
     if policy in SCRIPTED:
         return {}
-    task = getattr(load_policy(policy), "task_config", None)
-    return to_dict(task) if isinstance(task, TaskConfig) else {}
+    return dict(getattr(load_policy(policy), "task_kwargs", {}))
 
 
 def policy_env(policy: str, task: str = "navigate", num_uavs: int = 7,
@@ -111,9 +109,9 @@ def run_chunk(job: Job) -> list[dict[str, Any]]:
 
     policy_name, task_name, task, seeds = job
     loaded = load_policy(policy_name)
-    learned = hasattr(loaded, "task_kwargs")
+    stateless = getattr(loaded, "per_uav", False)
     results = run_episodes(loaded, task_name, task, seeds, num_envs=BATCH,
-                           fresh=None if learned else (lambda: copy.deepcopy(loaded)))
+                           fresh=None if stateless else (lambda: copy.deepcopy(loaded)))
     return [dataclasses.asdict(r) for r in results]
 
 
