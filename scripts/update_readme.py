@@ -14,6 +14,10 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "study": ("docs/results/study/study.md",),
 }
 """README section -> the tables it shows; several tables are merged under the first header."""
+VERBATIM: dict[str, str] = {
+    "swarm-seeds": "docs/results/swarm_seeds.md",
+}
+"""README section -> a report shown whole (its tables and their headings), title line dropped."""
 
 
 def table_lines(path: Path) -> list[str]:
@@ -55,6 +59,15 @@ def main() -> None:
             continue
         text, n = replace_section(text, name, body)
         print(f"{name}: {'updated' if n else 'no markers in README'} from {list(sources)}")
+    for name, source in VERBATIM.items():
+        path = Path(source)
+        if not path.exists():
+            print(f"skip {name}: missing {source}")
+            continue
+        body = "\n".join(line for line in path.read_text().strip().splitlines()
+                         if not line.startswith("## "))
+        text, n = replace_section(text, name, body.strip())
+        print(f"{name}: {'updated' if n else 'no markers in README'} from {source}")
     readme.write_text(text)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import unittest
 
+import dm_env
 from dm_env import test_utils
 
 import flock_mj
@@ -26,7 +27,18 @@ for _name in flock_mj.ALL_TASKS:
 del _name, _class_name, _case
 
 
-def test_every_task_has_a_conformance_case() -> None:
-    names = {n for n, v in globals().items()
-             if isinstance(v, type) and issubclass(v, test_utils.EnvironmentTestMixin)}
-    assert len(names) == len(flock_mj.ALL_TASKS) >= 2
+def test_the_conformance_cases_cover_every_task_and_can_fail() -> None:
+    """The mixin really runs against our tasks: a task whose reward breaks its spec fails it."""
+    cases = [v for v in globals().values()
+             if isinstance(v, type) and issubclass(v, test_utils.EnvironmentTestMixin)]
+    assert len(cases) == len(flock_mj.ALL_TASKS)
+
+    class Broken(test_utils.EnvironmentTestMixin, unittest.TestCase):
+        def make_object_under_test(self) -> flock_mj.FlockEnvironment:
+            env = flock_mj.load("navigate_open", {"random": 0})
+            env.reward_spec = lambda: dm_env.specs.Array((99,), float)  # type: ignore[method-assign]
+            return env
+
+    result = unittest.TestResult()
+    unittest.defaultTestLoader.loadTestsFromTestCase(Broken).run(result)
+    assert result.failures or result.errors

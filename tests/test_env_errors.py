@@ -162,6 +162,16 @@ def test_impossible_building_count() -> None:
     assert "num_buildings=5000" in message
 
 
-def test_error_hierarchy() -> None:
-    for error in (flock_mj.ActionError, flock_mj.ConfigError, flock_mj.WorldError):
-        assert issubclass(error, flock_mj.FlockError) and issubclass(error, ValueError)
+def test_every_error_is_caught_as_value_error_or_flock_error() -> None:
+    """What users catch: each kind of bad input raised through the public API is both a
+    ValueError and a FlockError (a behaviour, not a restatement of the class tree)."""
+    env = flock_mj.load("navigate", {"random": 0})
+    env.reset()
+    cases = [lambda: flock_mj.load("navigate", {"num_uavs": 0}),
+             lambda: flock_mj.load("navigate", {"world": {"num_buildings": 5000}}),
+             lambda: env.step(np.full((3, 2), np.nan)),
+             lambda: flock_mj.load_vector("navigate", 0)]
+    for case in cases:
+        for kind in (ValueError, flock_mj.FlockError):
+            with pytest.raises(kind):
+                case()

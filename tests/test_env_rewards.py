@@ -17,7 +17,7 @@ SHAPES = {
     "peaked": lambda d, a=3.0: a * math.exp(-0.05 * abs(d - 20.0)),
 }
 PAPER_AMPLITUDE = {"mutual_amplitude": 3.0}
-"""The paper's eq. (3) amplitude; the hand computations below use it (the default is 1.5)."""
+"""The paper's eq. (3) amplitude, also the default; the hand computations below use it."""
 
 
 def _step_terms(env: FlockEnvironment, action: np.ndarray | None = None
@@ -134,24 +134,48 @@ def test_transition_sideways_with_steering() -> None:
                                    rtol=0, atol=1e-9)
 
 
-def test_terms_sum_to_reward_in_the_city() -> None:
+def test_every_term_matches_a_hand_computation_in_a_city_flight() -> None:
+    """A real 7-UAV flight with the printed reward: each term of each flying UAV recomputed
+    from the observations alone (eqs. (2)-(4) and the step penalty)."""
     env = make("navigate", 6, num_uavs=7, reward=dict(rewards.PAPER_REWARD))
     assert tuple(env.task.reward_terms()) == rewards.TERMS
     greedy = GreedyController()
     ts = env.reset()
-    nonzero = {name: 0 for name in rewards.TERMS}
+    seen = {name: 0 for name in rewards.TERMS}
     for _ in range(60):
-        ts = env.step(greedy(ts.observation))
-        assert ts.reward.shape == (7,)
-        terms = env.task.reward_terms()
-        np.testing.assert_allclose(sum(terms.values()), ts.reward, rtol=0, atol=1e-12)
-        for name, value in terms.items():
-            nonzero[name] += int(np.count_nonzero(value))
+        before = ts.observation
+        d_before = np.hypot(*(before["target"] - before["position"]).T)
+        ts = env.step(greedy(before))
+        obs, terms = ts.observation, env.task.reward_terms()
+        flew = before["active"] > 0.5
+        d_after = np.hypot(*(obs["target"] - obs["position"]).T)
+        transition = np.tanh(0.2 * (10.0 - obs["speed"])) * (d_before - d_after)
+        slots = env.task.neighbour_distances()
+        mutual = np.array([_hand_pair(row) for row in slots])
+        obstacle = np.where(obs["ranges"].min(axis=1) < 10.0, -5.0, 0.0)
+        for name, want in (("transition", transition), ("mutual", mutual),
+                           ("obstacle", obstacle), ("step", np.full(7, -3.0)),
+                           ("arrival", np.zeros(7)), ("crash", np.zeros(7))):
+            np.testing.assert_allclose(terms[name][flew], want[flew], rtol=1e-9, atol=1e-9,
+                                       err_msg=name)
+            np.testing.assert_array_equal(terms[name][~flew], 0.0)
+            seen[name] += int(np.count_nonzero(terms[name][flew]))
         if ts.last():
             break
-    # In a real flight the progress, spacing and step terms all take part.
-    assert nonzero["transition"] > 0 and nonzero["mutual"] > 0 and nonzero["step"] > 0
-    assert nonzero["arrival"] == nonzero["crash"] == 0  # both 0 in the paper's reward
+    # Not vacuous: progress, spacing and step terms all took part.
+    assert seen["transition"] > 0 and seen["mutual"] > 0 and seen["step"] > 0
+
+
+def _hand_pair(slots: np.ndarray) -> float:
+    """Eq. (3) over the observed slots (inf = empty), printed shape."""
+    present = slots[np.isfinite(slots)]
+    if len(present) == 0:
+        return 0.0
+    if (present < 10.0).any():
+        return -5.0
+    if (present > 50.0).any():
+        return 0.0
+    return float(sum(SHAPES["printed"](d) for d in present))
 
 
 def test_configured_step_penalty() -> None:

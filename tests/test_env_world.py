@@ -192,3 +192,36 @@ def test_any_rangefinder_count(num_rangefinders: int) -> None:
     assert ts.observation["ranges"].shape == (3, num_rangefinders)
     ts = env.step(np.zeros((3, 2)))
     assert np.all(np.abs(ts.observation["state"]) <= 1.0)
+
+
+@pytest.mark.parametrize("num_uavs", [1, 7, 20])
+def test_city_rules_hold_over_many_seeds(num_uavs: int) -> None:
+    """The README's city rules, checked on 60 cities per flock size."""
+    from flock_mj.env.world import cluster_radius, start_offsets
+
+    world = flock_mj.load("navigate").task.config.world
+    offsets = start_offsets(num_uavs, world.start_spacing)
+    for seed in range(60):
+        city = generate_city(world, num_uavs, 40.0, np.random.RandomState(seed))
+        b = city.buildings
+        # building walls at least building_gap apart
+        d = np.hypot(b[:, None, 0] - b[None, :, 0], b[:, None, 1] - b[None, :, 1])
+        gaps = d - b[:, None, 2] - b[None, :, 2]
+        np.fill_diagonal(gaps, np.inf)
+        assert gaps.min() >= world.building_gap
+        # start centre and target inside the edge margin, far enough apart
+        start = city.start_positions - offsets  # jitter left
+        centre = start.mean(axis=0)
+        assert np.ptp(start, axis=0).max() <= 2 * world.start_jitter + 1e-9  # grid + jitter
+        t = city.target
+        assert world.edge_margin <= t.min() and t.max() <= world.side - world.edge_margin
+        assert np.hypot(*(t - centre)) >= world.min_start_target_distance
+        # headings: bearing to the target +- heading_noise
+        bearing = np.arctan2(t[1] - centre[1], t[0] - centre[0])
+        off = np.angle(np.exp(1j * (city.start_headings - bearing)))
+        assert np.abs(off).max() <= world.heading_noise + 1e-9
+        # the reserved start area plus start_clearance is free of building walls
+        reserved = max(cluster_radius(num_uavs, world),
+                       cluster_radius(world.reserved_flock_size, world))
+        walls = np.hypot(*(b[:, :2] - centre).T) - b[:, 2]
+        assert walls.min() >= reserved + world.start_clearance - world.start_jitter - 1e-9

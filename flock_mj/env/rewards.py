@@ -24,7 +24,7 @@ class RewardConfig:
     """Eq. (2)."""
     mutual_shape: str = "peaked"
     """Eq. (3) middle branch: "printed" 3 e^{0.05 (d - 20)}, or "peaked" 3 e^{-0.05 |d - 20|},
-    which peaks at the 20 m the text asks for (PAPER-NOTES 2; measured: README)."""
+    which peaks at the 20 m the text asks for (the README's reward table measures both)."""
     mutual_amplitude: float = 3.0
     """Eq. (3): the 3 in 3 e^{...}."""
     mutual_rate: float = 0.05
