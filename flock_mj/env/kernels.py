@@ -88,7 +88,30 @@ def fly(mocap_pos, mocap_quat, flight, steer, throttle, max_speed, walls, target
     k = mocap_pos.shape[0]
     p0 = np.empty((k, 2))
     mv = np.zeros((k, 2))
+    _steer(mocap_pos, flight, steer, throttle, max_speed, p0, mv, kind)
+    done = 0
     for i in range(k):
+        if finished(flight, i):
+            continue
+        best, what = _first_contact(i, p0, mv, flight, walls, target, arrival_radius,
+                                    uav_radius)
+        kind[i] = what
+        if what != FLYING:
+            done += 1
+        frac = best if what != FLYING else 1.0
+        mocap_pos[i, 0] = p0[i, 0] + frac * mv[i, 0]
+        mocap_pos[i, 1] = p0[i, 1] + frac * mv[i, 1]
+        mocap_quat[i, 0] = math.cos(flight[i, HEADING] / 2.0)
+        mocap_quat[i, 3] = math.sin(flight[i, HEADING] / 2.0)
+    _finish(flight, kind, step, finish_step, collided)
+    return done
+
+
+@numba.njit(cache=True, inline="always")
+def _steer(mocap_pos, flight, steer, throttle, max_speed, p0, mv, kind
+           ):  # pragma: no cover - compiled
+    """Eq. (1)'s heading and speed update of every flying UAV; its start point and move."""
+    for i in range(mocap_pos.shape[0]):
         p0[i, 0] = mocap_pos[i, 0]
         p0[i, 1] = mocap_pos[i, 1]
         kind[i] = FLYING
@@ -100,37 +123,38 @@ def fly(mocap_pos, mocap_quat, flight, steer, throttle, max_speed, walls, target
         flight[i, SPEED] = v
         mv[i, 0] = v * math.cos(w)
         mv[i, 1] = v * math.sin(w)
-    done = 0
-    for i in range(k):
-        if finished(flight, i):
+
+
+@numba.njit(cache=True, inline="always")
+def _first_contact(i, p0, mv, flight, walls, target, arrival_radius, uav_radius
+                   ):  # pragma: no cover - compiled
+    """(fraction of the step, kind) of UAV i's first contact: a wall, a flying UAV, the
+    arrival disc, or none (inf, FLYING). A crash at the same instant wins over an arrival."""
+    best = INF
+    what = FLYING
+    for b in range(walls.shape[0]):
+        s = contact(p0[i, 0] - walls[b, 0], p0[i, 1] - walls[b, 1], mv[i, 0], mv[i, 1],
+                    walls[b, 2])
+        if s < best:
+            best, what = s, HIT_WALL
+    for j in range(p0.shape[0]):
+        if j == i or finished(flight, j):
             continue
-        best = INF
-        what = FLYING
-        for b in range(walls.shape[0]):
-            s = contact(p0[i, 0] - walls[b, 0], p0[i, 1] - walls[b, 1], mv[i, 0], mv[i, 1],
-                        walls[b, 2])
-            if s < best:
-                best, what = s, HIT_WALL
-        for j in range(k):
-            if j == i or finished(flight, j):
-                continue
-            s = contact(p0[i, 0] - p0[j, 0], p0[i, 1] - p0[j, 1], mv[i, 0] - mv[j, 0],
-                        mv[i, 1] - mv[j, 1], 2.0 * uav_radius)
-            if s < best:
-                best, what = s, HIT_UAV
-        s = contact(p0[i, 0] - target[0], p0[i, 1] - target[1], mv[i, 0], mv[i, 1],
-                    arrival_radius)
-        if s < best:  # a crash at the same instant wins over an arrival
-            best, what = s, ARRIVED
-        kind[i] = what
-        if what != FLYING:
-            done += 1
-        frac = best if what != FLYING else 1.0
-        mocap_pos[i, 0] = p0[i, 0] + frac * mv[i, 0]
-        mocap_pos[i, 1] = p0[i, 1] + frac * mv[i, 1]
-        mocap_quat[i, 0] = math.cos(flight[i, HEADING] / 2.0)
-        mocap_quat[i, 3] = math.sin(flight[i, HEADING] / 2.0)
-    for i in range(k):
+        s = contact(p0[i, 0] - p0[j, 0], p0[i, 1] - p0[j, 1], mv[i, 0] - mv[j, 0],
+                    mv[i, 1] - mv[j, 1], 2.0 * uav_radius)
+        if s < best:
+            best, what = s, HIT_UAV
+    s = contact(p0[i, 0] - target[0], p0[i, 1] - target[1], mv[i, 0], mv[i, 1],
+                arrival_radius)
+    if s < best:
+        best, what = s, ARRIVED
+    return best, what
+
+
+@numba.njit(cache=True, inline="always")
+def _finish(flight, kind, step, finish_step, collided):  # pragma: no cover - compiled
+    """Sets the flags, finish steps and collisions of the UAVs that finished this step."""
+    for i in range(flight.shape[0]):
         if kind[i] == FLYING:
             continue
         finish_step[i] = step
@@ -139,7 +163,6 @@ def fly(mocap_pos, mocap_quat, flight, steer, throttle, max_speed, walls, target
         else:
             flight[i, CRASHED_FLAG] = 1.0
             collided[i] = collided[i] or kind[i] == HIT_UAV
-    return done
 
 
 @numba.njit(cache=True)
