@@ -14,6 +14,7 @@ from flock_mj.baselines.classic_scaled import ScaledClassicFlocking, scaled_conf
 from flock_mj.baselines.controllers import GreedyController
 from flock_mj.env import task as task_module
 from flock_mj.env.world import City
+from flock_mj.evaluation.batched import run_episodes
 from flock_mj.evaluation.metrics import pairwise_distances
 from flock_mj.evaluation.rollout import run_episode
 
@@ -159,9 +160,9 @@ def test_its_rays_point_where_the_environments_rangefinders_do():
 # ----------------------------------------------------------------------------------------------
 # classic_scaled: the gains tuned per flock size
 TUNED: dict[int, dict[str, float]] = {
-    10: {},
-    20: {},
-    50: {},
+    10: {"sensing_radius": 40.0},
+    20: {"sensing_radius": 30.0},
+    50: {"sensing_radius": 30.0, "desired_distance": 25.0},
 }
 """The gains classic_scaled's docstring reports as tuned at each size, written out here."""
 
@@ -206,7 +207,26 @@ def test_classic_scaled_rejects_bad_sizes_and_tables_by_name():
 
 
 @pytest.mark.parametrize("seed", range(2))
-def test_classic_scaled_flies_twenty_uavs_to_the_target_without_collisions(seed):
+def test_classic_scaled_flies_twenty_uavs_to_the_target_keeping_them_apart(seed):
     env = flock_mj.load("navigate_open", {"num_uavs": 20, "random": seed})
-    result, _ = run_episode(env, flock_mj.load_policy("classic_scaled"), seed)
+    result, rec = run_episode(env, flock_mj.load_policy("classic_scaled"), seed, record=True)
+    assert rec is not None
     assert result.success and result.collided == 0
+    closest = math.inf
+    for pos, active in zip(rec.positions, rec.active, strict=True):
+        if active.sum() >= 2:
+            d = pairwise_distances(pos[active])
+            np.fill_diagonal(d, np.inf)
+            closest = min(closest, float(d.min()))
+    # Four collision distances (2 UAV radii each): seeds 0-9 measured 9.0-12.4 m; the K <= 7
+    # gains ("classic") come within 5.9-7.5 m at K = 20, so this tells the tunings apart.
+    assert closest > 4 * 2 * env.task.config.uav.radius
+
+
+def test_classic_scaled_crashes_few_of_fifty_uavs_in_the_city():
+    # Seeds 0-7 are neither tuning (100-139) nor evaluation seeds. Measured: 1 UAV of 400
+    # crashed with classic_scaled, 54 with "classic"; on seeds 100-139, 1.0 against 10.0 per
+    # episode. The bound, 2.5 per episode, sits between them with room on both sides.
+    results = run_episodes(flock_mj.load_policy("classic_scaled"), "navigate", {"num_uavs": 50},
+                           list(range(8)), num_envs=8)
+    assert sum(r.crashed for r in results) <= 2.5 * len(results)
