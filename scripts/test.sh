@@ -8,4 +8,4 @@ cd "$ROOT"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 echo "[test] ruff"; "$FLOCK_PY" -m ruff check flock_mj tests scripts
 echo "[test] mypy"; "$FLOCK_PY" -m mypy
-echo "[test] pytest"; "$FLOCK_PY" -m pytest -q "$@"
+echo "[test] pytest"; "$FLOCK_PY" -m pytest "$@"

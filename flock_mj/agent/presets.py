@@ -13,7 +13,7 @@ The shipped Protocol I reward pays up to 6, so hovering for 500 steps out-earns 
 
 PRESETS: dict[str, dict[str, Any]] = {
     "swarm": {
-        "episodes": 1500,
+        "episodes": 700,
         "flock_sizes": (3, 5, 7, 10, 20),
         "task": {"protocol": "I", "num_neighbours": 6, "neighbour_radius": 100.0,
                  "reward": SWARM_REWARD},
