@@ -225,7 +225,7 @@ def plot_training_curves(logs: Sequence[str | Path], path: str | Path | None = N
 
 def plot_success(cells: Sequence[Cell], path: str | Path | None = None) -> Figure:
     """Success rate against flock size, one line per policy, with 95% Wilson intervals."""
-    from matplotlib.ticker import ScalarFormatter
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
 
     fig = Figure(figsize=(6.4, 4.0), dpi=110, layout="constrained")
     ax = fig.add_subplot()
@@ -240,7 +240,8 @@ def plot_success(cells: Sequence[Cell], path: str | Path | None = None) -> Figur
     ax.set_xscale("log")
     ax.set_xticks(sorted({c.num_uavs for c in cells}))
     ax.get_xaxis().set_major_formatter(ScalarFormatter())
-    ax.set_xlabel("flock size K (trained on K = 3)")
+    ax.get_xaxis().set_minor_formatter(NullFormatter())  # only the studied sizes are labelled
+    ax.set_xlabel("flock size K")
     ax.set_ylabel("mission success, % (95% Wilson CI)")
     ax.set_ylim(-3, 103)
     ax.grid(alpha=0.3)
