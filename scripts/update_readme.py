@@ -12,6 +12,7 @@ SECTIONS: dict[str, tuple[str, ...]] = {
                         "docs/results/ablation_printed_amp3.md",
                         "docs/results/table2_paper_faithful.md"),
     "study": ("docs/results/study/study.md",),
+    "swarm-ablation": ("docs/results/swarm_ablation_a.md", "docs/results/swarm_ablation_b.md"),
 }
 """README section -> the tables it shows; several tables are merged under the first header."""
 VERBATIM: dict[str, str] = {
