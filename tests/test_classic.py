@@ -111,18 +111,24 @@ def test_flies_around_a_building_in_the_way_to_the_target(monkeypatch):
     assert clearance.min() > 3.0
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_keeps_three_uavs_apart_in_open_space_while_reaching_the_target(seed):
-    env = flock_mj.load("navigate_open", {"num_uavs": 3, "random": seed})
-    result, rec = run_episode(env, flock_mj.load_policy("classic"), record=True)
-    assert rec is not None
-    assert result.success and result.collided == 0
+def _closest_approach(rec) -> float:
+    """The smallest distance between two flying UAVs over a recorded episode, metres."""
     closest = math.inf
     for pos, active in zip(rec.positions, rec.active, strict=True):
         if active.sum() >= 2:
             d = pairwise_distances(pos[active])
             np.fill_diagonal(d, np.inf)
             closest = min(closest, float(d.min()))
+    return closest
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_keeps_three_uavs_apart_in_open_space_while_reaching_the_target(seed):
+    env = flock_mj.load("navigate_open", {"num_uavs": 3, "random": seed})
+    result, rec = run_episode(env, flock_mj.load_policy("classic"), record=True)
+    assert rec is not None
+    assert result.success and result.collided == 0
+    closest = _closest_approach(rec)
     # Twice the collision distance (2 UAV radii): a near miss fails too. Seeds 0-7 measured
     # 5.3-9.5 m against this 4 m bound.
     assert closest > 2 * 2 * env.task.config.uav.radius
@@ -212,12 +218,7 @@ def test_classic_scaled_flies_twenty_uavs_to_the_target_keeping_them_apart(seed)
     result, rec = run_episode(env, flock_mj.load_policy("classic_scaled"), seed, record=True)
     assert rec is not None
     assert result.success and result.collided == 0
-    closest = math.inf
-    for pos, active in zip(rec.positions, rec.active, strict=True):
-        if active.sum() >= 2:
-            d = pairwise_distances(pos[active])
-            np.fill_diagonal(d, np.inf)
-            closest = min(closest, float(d.min()))
+    closest = _closest_approach(rec)
     # Four collision distances (2 UAV radii each): seeds 0-9 measured 9.0-12.4 m; the K <= 7
     # gains ("classic") come within 5.9-7.5 m at K = 20, so this tells the tunings apart.
     assert closest > 4 * 2 * env.task.config.uav.radius

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import socket
 import time
@@ -25,7 +24,7 @@ from flock_mj.config import check_int
 from flock_mj.errors import FlockError
 from flock_mj.evaluation import runner
 from flock_mj.evaluation.runner import EVAL_SEED_START, Cell, Job
-from flock_mj.evaluation.study import cell_path, write_outputs
+from flock_mj.evaluation.study import cell_path, load_cell, save_cell, write_outputs
 
 if TYPE_CHECKING:
     from flock_mj.agent.training import TrainConfig
@@ -206,20 +205,6 @@ def evaluate_ray(policies: Sequence[str], sizes: Sequence[int] = (3, 5, 7),
     return [cells[key] for key in dict.fromkeys(key for key, _ in jobs)]
 
 
-def load_cell(path: Path, episodes: int, seed_start: int) -> Cell | None:
-    """The cell saved at `path` if it holds `episodes` episodes from `seed_start` (study rule)."""
-    if not path.exists():
-        return None
-    saved = json.loads(path.read_text())
-    stale = not {f.name for f in dataclasses.fields(Cell)} <= set(saved)  # an older format
-    if stale or saved["episodes"] != episodes or saved["seeds"][0] != seed_start:
-        return None
-    values = {f.name: saved[f.name] for f in dataclasses.fields(Cell)}
-    values["success_ci"] = tuple(values["success_ci"])
-    values["seeds"] = tuple(values["seeds"])
-    return Cell(**values)
-
-
 def run_study_ray(out_dir: str | Path, controllers: Sequence[str], sizes: Sequence[int],
                   episodes: int = 200, task_name: str = "navigate",
                   seed_start: int = EVAL_SEED_START, chunk: int = 50,
@@ -241,11 +226,8 @@ def run_study_ray(out_dir: str | Path, controllers: Sequence[str], sizes: Sequen
             jobs += [((policy, *key), job) for key, job in
                      chunk_jobs(policy, [k], None, episodes, task_name, seed_start, chunk)]
 
-    def save(cell: Cell, wall_s: float) -> None:  # the study's format, written atomically
-        path = cell_path(out, cell.policy, cell.num_uavs)
-        path.with_suffix(".tmp").write_text(
-            json.dumps(dataclasses.asdict(cell) | {"wall_s": wall_s}, indent=1))
-        path.with_suffix(".tmp").replace(path)
+    def save(cell: Cell, wall_s: float) -> None:
+        save_cell(out, cell, wall_s)
 
     for (policy, k, _), cell in _cells(jobs, config or RayConfig(), "study", save).items():
         found[(policy, k)] = cell

@@ -41,31 +41,41 @@ def run_study(
     cells: list[Cell] = []
     for policy in controllers:
         for k in sizes:
-            path = cell_path(out, policy, k)
-            if path.exists():
-                saved = json.loads(path.read_text())
-                current = {f.name for f in dataclasses.fields(Cell)} <= set(saved)
-                if current and saved["episodes"] == episodes and saved["seeds"][0] == seed_start:
-                    cells.append(_cell(saved))
-                    continue
+            saved = load_cell(cell_path(out, policy, k), episodes, seed_start)
+            if saved is not None:
+                cells.append(saved)
+                continue
             start = time.perf_counter()
             (cell,) = evaluate(policy, [k], None, episodes, task_name, seed_start, workers,
                                progress=progress)
-            record = dataclasses.asdict(cell) | {"wall_s": time.perf_counter() - start}
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(record, indent=1))
-            tmp.replace(path)
+            save_cell(out, cell, time.perf_counter() - start)
             cells.append(cell)
     write_outputs(cells, out)
     return cells
 
 
-def _cell(saved: dict) -> Cell:
-    fields = {f.name for f in dataclasses.fields(Cell)}
-    values = {k: v for k, v in saved.items() if k in fields}
+def load_cell(path: Path, episodes: int, seed_start: int) -> Cell | None:
+    """The cell saved at `path` if it holds `episodes` episodes from `seed_start` in the current
+    format; None if it is missing or stale (then it is recomputed)."""
+    if not path.exists():
+        return None
+    saved = json.loads(path.read_text())
+    fields = [f.name for f in dataclasses.fields(Cell)]
+    if not set(fields) <= set(saved) or saved["episodes"] != episodes \
+            or saved["seeds"][0] != seed_start:
+        return None
+    values = {name: saved[name] for name in fields}
     values["success_ci"] = tuple(values["success_ci"])
     values["seeds"] = tuple(values["seeds"])
     return Cell(**values)
+
+
+def save_cell(out_dir: Path, cell: Cell, wall_s: float) -> None:
+    """Writes `cell` (with its `wall_s`) to its file under out_dir/cells, atomically."""
+    path = cell_path(out_dir, cell.policy, cell.num_uavs)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(dataclasses.asdict(cell) | {"wall_s": wall_s}, indent=1))
+    tmp.replace(path)
 
 
 def write_outputs(cells: Sequence[Cell], out: Path) -> None:
