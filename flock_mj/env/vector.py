@@ -94,7 +94,6 @@ class FlockVectorEnv:
         chunks = np.array_split(np.arange(b), min(threads, b))
         self._chunks = [c for c in chunks if len(c)]
         self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
-        self._scratch = (np.zeros((b, k, 2)), np.zeros((b, k)), np.zeros((b, k)))
 
     # ------------------------------------------------------------------------------------------
     def reset(self) -> VectorTimeStep:
@@ -191,14 +190,15 @@ class FlockVectorEnv:
 
     def _observation(self) -> dict[str, np.ndarray]:
         buf = self._buf
-        position, heading, speed = self._scratch
+        b, k = self.num_envs, self.num_uavs
+        position, heading, speed = np.empty((b, k, 2)), np.empty((b, k)), np.empty((b, k))
         kernels.gather_batch(self._pos, self._flight, position, heading, speed)
         obs = {
             "state": buf.state.copy(),
             "active": buf.active.astype(np.float32),
-            "position": position.copy(),
-            "heading": heading.copy(),
-            "speed": speed.copy(),
+            "position": position,
+            "heading": heading,
+            "speed": speed,
             "ranges": buf.ranges.copy(),
             "target": self._targets.copy(),
         }
