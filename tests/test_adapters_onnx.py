@@ -17,6 +17,7 @@ import pytest
 import torch
 
 import flock_mj
+from flock_mj.agent import networks
 from flock_mj.policies import SHIPPED
 
 onnx = pytest.importorskip("onnx")
@@ -32,10 +33,12 @@ def exported(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def flown_states() -> np.ndarray:
-    """4096 states that the shipped policy met flying 7 UAVs through three cities."""
+    """4096 states that the shipped policy met flying 7 UAVs through cities 0, 1, ..."""
     policy = flock_mj.load_policy("protocol1")
-    rows = []
-    for seed in (0, 1, 2):
+    rows: list[np.ndarray] = []
+    for seed in range(20):
+        if sum(map(len, rows)) >= 4096:
+            break
         env = flock_mj.load("navigate", {"num_uavs": 7, "random": seed})
         ts = env.reset()
         while not ts.last():
@@ -59,35 +62,31 @@ def test_graph_is_valid_with_a_dynamic_batch_axis(exported: Path) -> None:
 
 
 def _exact(states: np.ndarray) -> np.ndarray:
-    """The shipped actor in float64 (torch.nn on the same weights): the reference for both."""
+    """The shipped actor in float64 numpy on the same weights: the reference for both."""
     policy = fonnx.WeightsPolicy.load(SHIPPED["protocol1"])
-    module = fonnx.physical_actor(policy).double()
-    with torch.no_grad():
-        return module(torch.from_numpy(states).double()).numpy()
+    task = policy.task_config
+    p = {k: v.numpy().astype(np.float64) for k, v in networks.actor_layout(
+        task.state_size, policy.agent_config.hidden, 2).views(
+        torch.from_numpy(policy.actor)).items()}
+    h = np.maximum(states.astype(np.float64) @ p["w1"] + p["b1"], 0.0)
+    h = np.maximum(h @ p["w2"] + p["b2"], 0.0)
+    return np.tanh(h @ p["w3"] + p["b3"]) * np.array([task.uav.max_steer, task.uav.max_throttle])
 
 
 @pytest.mark.parametrize("batch", [1, 7, 4096])
 @pytest.mark.parametrize("source", ["flown", "uniform"])
 def test_parity_with_the_torch_policy(exported: Path, flown_states: np.ndarray, batch: int,
                                       source: str) -> None:
-    """Within 1e-6 of the torch policy, or within float32's own error where that is larger.
-
-    Two float32 GEMMs that sum 300 and 400 terms in different orders differ by a few float32
-    rounding errors: over 4096 rows the torch policy itself is up to ~3e-6 from the float64
-    actor, so at large batches the bound is twice torch's distance from float64.
-    """
+    """Within 1e-6 of the torch policy and of float64 numpy on the same weights, at every batch:
+    both compute in float64, so only the graph's float32 output rounding separates them."""
     states = flown_states[:batch] if source == "flown" else np.random.default_rng(batch).uniform(
         -1.0, 1.0, (batch, 17)).astype(np.float32)
-    torch_policy = flock_mj.load_policy("protocol1")
     got = flock_mj.load_policy(str(exported))({"state": states})
-    want = torch_policy({"state": states})
+    want = flock_mj.load_policy("protocol1")({"state": states})
     assert got.shape == (batch, 2) and got.dtype == np.float64
-    exact = _exact(states)
-    float32_error = np.abs(want - exact).max()
-    assert np.abs(got - want).max() <= max(1e-6, 2 * float32_error)
-    assert np.abs(got - exact).max() <= max(1e-6, 2 * float32_error)
-    if batch <= 7:
-        assert np.abs(got - want).max() <= 1e-6
+    assert np.abs(got - want).max() <= 1e-6
+    assert np.abs(want - _exact(states)).max() <= 1e-12
+    assert np.abs(got - _exact(states)).max() <= 1e-6
 
 
 def test_same_episodes_as_the_torch_policy(exported: Path) -> None:
@@ -102,9 +101,9 @@ def test_same_episodes_as_the_torch_policy(exported: Path) -> None:
         a, b = results
         for key in ("success", "arrived", "crashed", "collided", "steps", "mean_arrival_time"):
             assert a[key] == b[key] or (math.isnan(a[key]) and math.isnan(b[key])), key
-        # Actions differ by float32 rounding (<= ~2e-6, see the parity test), which compounds
-        # over ~200 steps of flight: the outcome is the same, the return the same to 0.1%.
-        assert a["mean_return"] == pytest.approx(b["mean_return"], rel=1e-3)
+        # Actions differ by the graph's float32 output rounding (~1e-8), which can compound over
+        # ~200 steps of flight: the outcome is the same, the return the same to 1e-4.
+        assert a["mean_return"] == pytest.approx(b["mean_return"], rel=1e-4)
 
 
 def test_copies_and_pickles(exported: Path) -> None:

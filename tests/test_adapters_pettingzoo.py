@@ -176,3 +176,23 @@ def test_missing_extra_names_the_pip_command(monkeypatch: pytest.MonkeyPatch) ->
     monkeypatch.delitem(sys.modules, "flock_mj.adapters.pettingzoo")
     with pytest.raises(ImportError, match=r"pip install 'flock_mj\[pettingzoo\]'"):
         importlib.import_module("flock_mj.adapters.pettingzoo")
+
+
+LARGE = {"num_uavs": 5, "num_neighbours": 3}
+
+
+def test_large_flock_observation_is_a_dict() -> None:
+    parallel_api_test(fpz.parallel_env(task_kwargs=LARGE, environment_kwargs={"time_limit": 40}),
+                      num_cycles=50)
+    env = fpz.parallel_env(task_kwargs=LARGE)
+    space = env.observation_space("uav_4")
+    assert sorted(space.spaces) == ["neighbour_mask", "neighbours", "state"]
+    assert space["neighbours"].shape == (3, 5) and space["neighbour_mask"].shape == (3,)
+    obs, _ = env.reset(seed=3)
+    reference = flock_mj.load("navigate", {**LARGE, "random": 3})
+    ts = reference.reset()
+    for i, agent in enumerate(env.possible_agents):
+        assert space.contains(obs[agent])
+        for key in ("state", "neighbours", "neighbour_mask"):
+            np.testing.assert_array_equal(obs[agent][key], ts.observation[key][i])
+    assert ts.observation["neighbour_mask"].sum() > 0  # the check above compared real slots

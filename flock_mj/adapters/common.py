@@ -56,6 +56,39 @@ def observation_space(env: FlockEnvironment) -> spaces.Box:
     return spaces.Box(low.copy(), high.copy(), dtype=np.float32)
 
 
+NEIGHBOUR_KEYS = ("neighbours", "neighbour_mask")
+"""The large-flock observation's keys (task_kwargs num_neighbours k > 0)."""
+
+
+def agent_observation_space(env: FlockEnvironment) -> spaces.Box | spaces.Dict:
+    """One UAV's observation: the 17-number state Box, or with the large-flock observation
+    (k = num_neighbours > 0) a Dict of "state" (17,), "neighbours" (k, 5) and
+    "neighbour_mask" (k,), each with its spec's bounds."""
+    state = observation_space(env)
+    if not env.task.config.num_neighbours:
+        return state
+    specs = env.observation_spec()
+    parts: dict[str, spaces.Space[Any]] = {"state": state}
+    for key in NEIGHBOUR_KEYS:
+        spec = specs[key]
+        parts[key] = spaces.Box(float(spec.minimum), float(spec.maximum), spec.shape[1:],
+                                np.float32)
+    return spaces.Dict(parts)
+
+
+def agent_observation(observation: Mapping[str, np.ndarray], i: int, neighbours: bool
+                      ) -> np.ndarray | dict[str, np.ndarray]:
+    """UAV i's row of the environment's observation, as `agent_observation_space` shapes it
+    (fresh arrays: nothing is shared with the environment or with earlier calls)."""
+    state = np.array(observation["state"][i], np.float32)
+    if not neighbours:
+        return state
+    out = {"state": state}
+    for key in NEIGHBOUR_KEYS:
+        out[key] = np.array(observation[key][i], np.float32)
+    return out
+
+
 def action_space(env: FlockEnvironment) -> spaces.Box:
     """One UAV's (steering rad, throttle): a float32 Box with the action spec's bounds."""
     spec = env.action_spec()

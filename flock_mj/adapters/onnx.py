@@ -2,7 +2,9 @@
 through onnxruntime (`flock_mj.load_policy("x.onnx")`).
 
 The graph maps "state" (batch, 17) float32 to "action" (batch, 2) float32 in physical units
-(steering rad, throttle); the batch axis is dynamic. The file's metadata carries the task and
+(steering rad, throttle); the batch axis is dynamic. Inside, it computes in float64 on the
+trained float32 weights, as `ActorPolicy` does, so the two agree to float32 rounding of the
+action at any batch size. The file's metadata carries the task and
 agent configs, so that evaluation rebuilds the task the policy was trained on. Needs
 `pip install 'flock_mj[onnx]'`.
 """
@@ -44,7 +46,7 @@ class WeightsPolicy(ActorPolicy):
     def __init__(self, actor: np.ndarray, *args: Any, **kwargs: Any):
         super().__init__(actor, *args, **kwargs)
         self.actor = np.array(actor, dtype=np.float32)
-        """The flat actor parameters, in `networks.actor_layout` order."""
+        """The flat actor parameters as trained (float32), in `networks.actor_layout` order."""
 
     @classmethod
     def load(cls, path: str | Path) -> WeightsPolicy:
@@ -55,26 +57,27 @@ class WeightsPolicy(ActorPolicy):
 
 
 class PhysicalActor(torch.nn.Module):
-    """flock_mj's actor as torch.nn layers, with its tanh output scaled to physical units."""
+    """flock_mj's actor as torch.nn layers in float64, with its tanh output scaled to physical
+    units: float32 state in, float32 action out."""
 
     def __init__(self, actor: np.ndarray, state_size: int, hidden: tuple[int, int],
                  scale: np.ndarray):
         super().__init__()
         layout = networks.actor_layout(state_size, hidden, 2)
-        p = layout.views(torch.from_numpy(np.array(actor, dtype=np.float32)))
+        p = layout.views(torch.from_numpy(np.array(actor, dtype=np.float64)))
         layers: list[torch.nn.Module] = []
         for n in ("1", "2", "3"):
             w = p["w" + n]  # (in, out); Linear keeps (out, in)
-            lin = torch.nn.Linear(w.shape[0], w.shape[1])
+            lin = torch.nn.Linear(w.shape[0], w.shape[1], dtype=torch.float64)
             with torch.no_grad():
                 lin.weight.copy_(w.t())
                 lin.bias.copy_(p["b" + n])
             layers += [lin, torch.nn.ReLU() if n != "3" else torch.nn.Tanh()]
         self.mu = torch.nn.Sequential(*layers)
-        self.register_buffer("scale", torch.tensor(np.asarray(scale), dtype=torch.float32))
+        self.register_buffer("scale", torch.tensor(np.asarray(scale), dtype=torch.float64))
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
-        return self.mu(state) * self.scale
+        return (self.mu(state.to(torch.float64)) * self.scale).to(torch.float32)
 
 
 def physical_actor(policy: WeightsPolicy) -> PhysicalActor:

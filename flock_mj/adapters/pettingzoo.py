@@ -32,13 +32,18 @@ except ImportError as e:
 AgentID = str
 
 
-class FlockParallelEnv(ParallelEnv[AgentID, np.ndarray, np.ndarray]):
+AgentObs = np.ndarray | dict[str, np.ndarray]
+
+
+class FlockParallelEnv(ParallelEnv[AgentID, AgentObs, np.ndarray]):
     """A flock_mj task as a PettingZoo `ParallelEnv`; build it with `parallel_env`.
 
     Observations: the UAV's 17 state numbers, float32 in [-1, 1] (`flock_mj.env.task.
-    STATE_FIELDS`). Actions: (steering rad, throttle) within the action spec's bounds (values
-    outside are clipped by the environment). Rewards: the UAV's own reward (2)-(5). Infos:
-    "arrived" and "crashed" after every step. `state()` is every UAV's state, flattened.
+    STATE_FIELDS`); with the large-flock observation (`task_kwargs={"num_neighbours": k}`), a
+    Dict of "state", "neighbours" (k, 5) and "neighbour_mask" (k,). Actions: (steering rad,
+    throttle) within the action spec's bounds (values outside are clipped by the environment).
+    Rewards: the UAV's own reward (2)-(5). Infos: "arrived" and "crashed" after every step.
+    `state()` is every UAV's state, flattened.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(common.RENDER_MODES),
@@ -55,22 +60,23 @@ class FlockParallelEnv(ParallelEnv[AgentID, np.ndarray, np.ndarray]):
         self.agents: list[AgentID] = []
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
         # One space object per agent, so that seeding one agent's space leaves the others alone.
-        self.observation_spaces = {a: common.observation_space(self.env)
+        self.observation_spaces = {a: common.agent_observation_space(self.env)
                                    for a in self.possible_agents}
+        self._dict_obs = bool(self.env.task.config.num_neighbours)
         self.action_spaces = {a: common.action_space(self.env) for a in self.possible_agents}
-        self.state_space = spaces.Box(-1.0, 1.0, (k * self.observation_spaces["uav_0"].shape[0],),
-                                      np.float32)
+        state_size = common.observation_space(self.env).shape[0]
+        self.state_space = spaces.Box(-1.0, 1.0, (k * state_size,), np.float32)
         self._state = np.zeros(self.state_space.shape, np.float32)
         self._frames = common.Frames(self.env, renderer) if render_mode else None
 
-    def observation_space(self, agent: AgentID) -> spaces.Box:
+    def observation_space(self, agent: AgentID) -> spaces.Box | spaces.Dict:
         return self.observation_spaces[self._checked(agent)]
 
     def action_space(self, agent: AgentID) -> spaces.Box:
         return self.action_spaces[self._checked(agent)]
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[dict[AgentID, np.ndarray], dict[AgentID, dict[str, Any]]]:
+              ) -> tuple[dict[AgentID, AgentObs], dict[AgentID, dict[str, Any]]]:
         """A new city; `seed` draws the city that `task_kwargs["random"] = seed` would.
 
         `options` are accepted (PettingZoo's signature) and ignored.
@@ -80,13 +86,12 @@ class FlockParallelEnv(ParallelEnv[AgentID, np.ndarray, np.ndarray]):
         if self._frames is not None:
             self._frames.reset()
         self.agents = self.possible_agents[:]
-        state = ts.observation["state"]
-        self._state = state.ravel().copy()
-        return ({a: state[i].copy() for i, a in enumerate(self.agents)},
-                {a: {} for a in self.agents})
+        self._state = ts.observation["state"].ravel().copy()
+        return ({a: common.agent_observation(ts.observation, i, self._dict_obs)
+                 for i, a in enumerate(self.agents)}, {a: {} for a in self.agents})
 
     def step(self, actions: Mapping[AgentID, Any]) -> tuple[
-            dict[AgentID, np.ndarray], dict[AgentID, float], dict[AgentID, bool],
+            dict[AgentID, AgentObs], dict[AgentID, float], dict[AgentID, bool],
             dict[AgentID, bool], dict[AgentID, dict[str, Any]]]:
         """Steps every flying UAV; returns obs, rewards, terminations, truncations, infos for
         the agents that were live before the step.
@@ -101,10 +106,11 @@ class FlockParallelEnv(ParallelEnv[AgentID, np.ndarray, np.ndarray]):
         state, flying = obs["state"], obs["active"] > 0.5
         outcome = self.env.task.outcome()
         self._state = state.ravel().copy()
-        observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
+        observations: dict[AgentID, AgentObs] = {}
+        rewards, terminations, truncations, infos = {}, {}, {}, {}
         for agent in live:
             i = self._index[agent]
-            observations[agent] = state[i].copy()
+            observations[agent] = common.agent_observation(obs, i, self._dict_obs)
             rewards[agent] = float(ts.reward[i])
             terminations[agent] = not flying[i]
             truncations[agent] = bool(flying[i] and ts.last())

@@ -18,14 +18,18 @@ from flock_mj.errors import CheckpointError, ConfigError
 
 class ActorPolicy:
     """policy(observation) -> (K, 2) action, for any K: the paper's MLP on observation["state"],
-    or the deep-sets actor on the state and the k-nearest neighbourhood."""
+    or the deep-sets actor on the state and the k-nearest neighbourhood.
+
+    The float32 observation goes through the trained float32 weights in float64 arithmetic, as the
+    exported ONNX graph computes it: the two agree to float32 rounding of the action, whatever
+    the batch (two float32 GEMMs summing in different orders differ by ~1e-6 at batch 4096)."""
 
     per_uav = True
     """Each UAV's action depends on its own observation rows only (batchable)."""
 
     def __init__(self, actor: np.ndarray, agent: DDPGConfig, task: TaskConfig,
                  meta: Mapping[str, Any] | None = None):
-        self._flat = torch.from_numpy(np.array(actor, dtype=np.float32))
+        self._flat = torch.from_numpy(np.array(actor, dtype=np.float64))
         self._forward = _actor_forward(self._flat, agent, task)
         self.agent_config = agent
         self.task_config = task
@@ -42,15 +46,16 @@ class ActorPolicy:
 
     @torch.inference_mode()
     def normalised(self, inputs: np.ndarray) -> np.ndarray:
-        """mu(x) in [-1, 1] for (K, D) inputs (`swarm.agent_input`; the state for the MLP)."""
+        """mu(x) in [-1, 1], float64, for (K, D) inputs (`swarm.agent_input`; the state for the
+        MLP), rounded to float32 on the way in as the observation is."""
         # torch, not numpy: numpy's multi-threaded BLAS was 50x slower on these small
         # matrices when the machine was loaded (24 ms against 0.4 ms per call, K = 10).
-        x = np.ascontiguousarray(inputs, dtype=np.float32)
+        x = np.asarray(inputs, dtype=np.float32).astype(np.float64)
         return self._forward(torch.from_numpy(x)).numpy()
 
     def __call__(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         x = swarm.agent_input(dict(obs), self._neighbours)
-        return self.normalised(x).astype(np.float64) * self._scale
+        return self.normalised(x) * self._scale
 
     @classmethod
     def from_checkpoint(cls, path: str | Path) -> ActorPolicy:
@@ -84,7 +89,7 @@ def actor_size(agent: DDPGConfig, task: TaskConfig) -> int:
 def _actor_forward(flat: torch.Tensor, agent: DDPGConfig, task: TaskConfig
                    ) -> Callable[[torch.Tensor], torch.Tensor]:
     if agent.architecture == "deepsets":
-        net = swarm.SwarmActor(task.state_size, task.num_neighbours, agent)
+        net = swarm.SwarmActor(task.state_size, task.num_neighbours, agent).to(flat.dtype)
         torch.nn.utils.vector_to_parameters(flat, net.parameters())
         net.eval()
         return net

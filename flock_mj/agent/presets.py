@@ -4,24 +4,41 @@ from __future__ import annotations
 
 from typing import Any
 
-SWARM_REWARD: dict[str, Any] = {"mutual_shape": "peaked", "mutual_amplitude": 1.0,
-                                "arrival_reward": 100.0, "crash_reward": -100.0}
-"""The large-flock reward: eq. (3) pays at most 2 x 1 per step (two Protocol I slots) against
-the step penalty of 3, so every step spent in formation still costs at least 1 and arriving
-always beats loitering, whatever the flock size (eq. (3) never sees more than two neighbours).
-The shipped Protocol I reward pays up to 6, so hovering for 500 steps out-earns arriving."""
+LOITER_FREE_REWARD: dict[str, Any] = {"mutual_shape": "peaked", "mutual_amplitude": 1.0,
+                                      "arrival_reward": 100.0, "crash_reward": -100.0}
+"""The loitering-free reward (the swarm and Table 2 presets): eq. (3) pays at most 2 x 1 per
+step (two Protocol I slots) against the step penalty of 3, so every step spent in formation
+still costs at least 1 and arriving always beats loitering, whatever the flock size (eq. (3)
+never sees more than two neighbours).
+The default reward (amplitude 3) pays up to 6, so hovering for 500 steps out-earns arriving:
+trained with it, some seeds never learn to arrive (docs/results/seeds_p1_default.md)."""
+
+TABLE2_SIZES = (3, 5, 7)
+"""The flock sizes of Table 2; the table2 presets train on a mix of them."""
+
+
+def _table2(protocol: str) -> dict[str, Any]:
+    """The Table 2 configuration for `protocol`: the default DDPG on the 17-number state, with the loitering-free reward and episodes drawing K from Table 2's sizes. The replay
+    grows with the mean flock size (5 against 3) so it still holds the same number of steps."""
+    return {"episodes": 1000, "flock_sizes": TABLE2_SIZES,
+            "task": {"protocol": protocol, "reward": LOITER_FREE_REWARD},
+            "agent": {"replay_size": 50_000}}
+
 
 PRESETS: dict[str, dict[str, Any]] = {
     "swarm": {
         "episodes": 700,
         "flock_sizes": (3, 5, 7, 10, 20),
         "task": {"protocol": "I", "num_neighbours": 6, "neighbour_radius": 100.0,
-                 "reward": SWARM_REWARD},
+                 "reward": LOITER_FREE_REWARD},
         "agent": {"architecture": "deepsets", "hidden": (256, 256), "embed_size": 64,
                   "replay_size": 100_000, "learning_starts": 5_000},
     },
+    "table2_p1": _table2("I"),
+    "table2_p2": _table2("II"),
 }
-"""Preset name -> nested TrainConfig values."""
+"""Preset name -> nested TrainConfig values. No preset is the default TrainConfig (the
+configuration of the first shipped policies, kept for the ablation tables)."""
 
 
 def preset(name: str | None) -> dict[str, Any]:
