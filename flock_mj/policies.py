@@ -4,6 +4,7 @@ shipped policies), a checkpoint path, or an exported .onnx file.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,28 @@ SCRIPTED: dict[str, Callable[..., Policy]] = {
 SAFE = {"swarm_safe": "swarm", "protocol1_safe": "protocol1"}
 """Shipped policies wrapped in the rangefinder safety layer (`baselines.safety`), by name."""
 NAMES = (*SCRIPTED, *SHIPPED, *SAFE)
+
+
+INFERENCE = "float64"
+"""How learned policies compute their actions (`agent.policy.ActorPolicy`); part of every
+fingerprint, so that cells evaluated under another arithmetic are not reused."""
+
+
+def fingerprint(spec: str | Path) -> str:
+    """What a saved evaluation of `spec` depends on beyond the code: the policy file's SHA-256
+    (and `INFERENCE`) for learned policies; "scripted" for code-defined controllers.
+
+    Raises:
+        CheckpointError: `spec` names no controller and no file.
+    """
+    name = str(spec)
+    if name in SCRIPTED:
+        return "scripted"
+    path = SHIPPED[SAFE[name]] if name in SAFE else SHIPPED.get(name, Path(name))
+    if not path.is_file():
+        raise CheckpointError(f"no policy {name!r}: not one of {list(NAMES)} and no file {path}")
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return f"{digest}-{INFERENCE}" + ("-safe" if name in SAFE else "")
 
 
 def load_policy(spec: str | Path, **kwargs: Any) -> Policy:

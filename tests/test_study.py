@@ -79,3 +79,23 @@ def test_tiny_study_matches_its_episodes_and_resumes(tmp_path):
                       progress=False)
     assert cell_path(out, "greedy", 2).stat().st_mtime_ns == stamp
     assert again[0] == cells[0]
+
+
+def test_a_saved_cell_is_not_reused_once_its_policy_file_changes(tmp_path):
+    import shutil
+
+    from flock_mj.evaluation.runner import evaluate
+    from flock_mj.evaluation.study import load_cell, save_cell
+    from flock_mj.policies import SHIPPED
+
+    policy = tmp_path / "p.pt"
+    shutil.copy(SHIPPED["protocol1"], policy)
+    (cell,) = evaluate(str(policy), sizes=[3], episodes=1, workers=1, progress=False,
+                       seed_start=SEED_START)
+    (tmp_path / "cells").mkdir()
+    save_cell(tmp_path, cell, 1.0)
+    path = cell_path(tmp_path, str(policy), 3)
+    assert load_cell(path, 1, SEED_START) == cell
+    assert load_cell(path, 2, SEED_START) is None  # other episodes
+    shutil.copy(SHIPPED["protocol2"], policy)  # same name, other weights
+    assert load_cell(path, 1, SEED_START) is None

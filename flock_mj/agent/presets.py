@@ -18,8 +18,9 @@ TABLE2_SIZES = (3, 5, 7)
 
 
 def _table2(protocol: str) -> dict[str, Any]:
-    """The Table 2 configuration for `protocol`: the default DDPG on the 17-number state, with the loitering-free reward and episodes drawing K from Table 2's sizes. The replay
-    grows with the mean flock size (5 against 3) so it still holds the same number of steps."""
+    """The Table 2 configuration for `protocol`: the default DDPG on the 17-number state, with
+    the loitering-free reward and episodes drawing K from Table 2's sizes. The replay grows
+    with the mean flock size (5 against 3), so it still holds the same number of steps."""
     return {"episodes": 1000, "flock_sizes": TABLE2_SIZES,
             "task": {"protocol": protocol, "reward": LOITER_FREE_REWARD},
             "agent": {"replay_size": 50_000}}

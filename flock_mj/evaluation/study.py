@@ -56,13 +56,17 @@ def run_study(
 
 def load_cell(path: Path, episodes: int, seed_start: int) -> Cell | None:
     """The cell saved at `path` if it holds `episodes` episodes from `seed_start` in the current
-    format; None if it is missing or stale (then it is recomputed)."""
+    format, of the policy as it is now (`policies.fingerprint`: the same file, the same
+    inference); None if it is missing or stale (then it is recomputed)."""
+    from flock_mj.policies import fingerprint
+
     if not path.exists():
         return None
     saved = json.loads(path.read_text())
     fields = [f.name for f in dataclasses.fields(Cell)]
     if not set(fields) <= set(saved) or saved["episodes"] != episodes \
-            or saved["seeds"][0] != seed_start:
+            or saved["seeds"][0] != seed_start \
+            or saved.get("fingerprint") != fingerprint(saved["policy"]):
         return None
     values = {name: saved[name] for name in fields}
     values["success_ci"] = tuple(values["success_ci"])
@@ -71,10 +75,14 @@ def load_cell(path: Path, episodes: int, seed_start: int) -> Cell | None:
 
 
 def save_cell(out_dir: Path, cell: Cell, wall_s: float) -> None:
-    """Writes `cell` (with its `wall_s`) to its file under out_dir/cells, atomically."""
+    """Writes `cell` (with its `wall_s` and the policy's fingerprint) to its file under
+    out_dir/cells, atomically."""
+    from flock_mj.policies import fingerprint
+
     path = cell_path(out_dir, cell.policy, cell.num_uavs)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(dataclasses.asdict(cell) | {"wall_s": wall_s}, indent=1))
+    extra = {"wall_s": wall_s, "fingerprint": fingerprint(cell.policy)}
+    tmp.write_text(json.dumps(dataclasses.asdict(cell) | extra, indent=1))
     tmp.replace(path)
 
 
