@@ -1,5 +1,5 @@
-"""Latency per call of an exported policy: onnxruntime against the torch policy, both on one
-thread, at the batch sizes given (default 1 and 50 UAVs).
+"""Latency per call of an exported policy: onnxruntime (float64 and float32 graphs) against the
+torch policy, all on one thread, at the batch sizes given (default 1 and 50 UAVs).
 
     .venv/bin/python scripts/benchmark_export.py --policy protocol1 --batch 1 50
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from flock_mj.adapters.onnx import OnnxPolicy, export
+from flock_mj.adapters.onnx import PRECISIONS, OnnxPolicy, export
 from flock_mj.policies import SHIPPED, load_policy
 
 
@@ -38,7 +38,6 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", default="protocol1", help="shipped policy or checkpoint")
-    parser.add_argument("--onnx", default=None, help="an exported file (default: export now)")
     parser.add_argument("--batch", nargs="+", type=int, default=[1, 50])
     parser.add_argument("--calls", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=7)
@@ -46,9 +45,11 @@ def main() -> None:
     torch.set_num_threads(1)
     source = SHIPPED.get(args.policy, Path(args.policy))
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(args.onnx) if args.onnx else export(source, Path(tmp) / "policy.onnx")
         policies: dict[str, Callable[[dict[str, np.ndarray]], np.ndarray]] = {
-            "torch": load_policy(str(source)), "onnxruntime": OnnxPolicy(path)}
+            "torch": load_policy(str(source))}
+        for precision in PRECISIONS:
+            path = export(source, Path(tmp) / f"{precision}.onnx", precision)
+            policies[f"onnxruntime {precision}"] = OnnxPolicy(path)
         rng = np.random.default_rng(0)
         print("| batch | runtime | median µs/call | min µs/call |\n|---|---|---|---|")
         for batch in args.batch:

@@ -89,6 +89,17 @@ def test_parity_with_the_torch_policy(exported: Path, flown_states: np.ndarray, 
     assert np.abs(got - _exact(states)).max() <= 1e-6
 
 
+def test_float32_graph_is_within_float32_error(tmp_path: Path, flown_states: np.ndarray
+                                               ) -> None:
+    """The faster float32 graph: a few float32 rounding errors from the float64 actor."""
+    path = fonnx.export(SHIPPED["protocol1"], tmp_path / "f32.onnx", precision="float32")
+    got = flock_mj.load_policy(str(path))({"state": flown_states})
+    error = np.abs(got - _exact(flown_states)).max()
+    assert 0.0 < error <= 1e-5  # not the float64 graph, and not far from it
+    with pytest.raises(flock_mj.ConfigError, match=r"'float16'; allowed: \['float64', 'float32'\]"):
+        fonnx.export(SHIPPED["protocol1"], tmp_path / "f16.onnx", precision="float16")
+
+
 def test_same_episodes_as_the_torch_policy(exported: Path) -> None:
     onnx_policy = flock_mj.load_policy(str(exported))
     torch_policy = flock_mj.load_policy("protocol1")

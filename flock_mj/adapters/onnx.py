@@ -2,10 +2,11 @@
 through onnxruntime (`flock_mj.load_policy("x.onnx")`).
 
 The graph maps "state" (batch, 17) float32 to "action" (batch, 2) float32 in physical units
-(steering rad, throttle); the batch axis is dynamic. Inside, it computes in float64 on the
+(steering rad, throttle); the batch axis is dynamic. By default it computes in float64 on the
 trained float32 weights, as `ActorPolicy` does, so the two agree to float32 rounding of the
-action at any batch size. The file's metadata carries the task and
-agent configs, so that evaluation rebuilds the task the policy was trained on. Needs
+action at any batch size; `precision="float32"` exports a faster graph that agrees to ~1e-6.
+The file's metadata carries the task and agent configs, so that evaluation rebuilds the task
+the policy was trained on. Needs
 `pip install 'flock_mj[onnx]'`.
 """
 
@@ -35,6 +36,8 @@ except ImportError as e:
     raise missing_extra("onnxruntime" if "onnxruntime" in str(e) else "onnx", __name__) from e
 
 OPSET = 18
+PRECISIONS = ("float64", "float32")
+"""Arithmetic inside the exported graph (its inputs and outputs are float32 either way)."""
 INPUT, OUTPUT = "state", "action"
 META_TASK, META_AGENT, META_INFO = "flock_mj.task", "flock_mj.agent", "flock_mj.meta"
 """metadata_props keys: the TaskConfig, DDPGConfig and checkpoint meta, as JSON."""
@@ -57,67 +60,76 @@ class WeightsPolicy(ActorPolicy):
 
 
 class PhysicalActor(torch.nn.Module):
-    """flock_mj's actor as torch.nn layers in float64, with its tanh output scaled to physical
-    units: float32 state in, float32 action out."""
+    """flock_mj's actor as torch.nn layers computing in `dtype`, with its tanh output scaled to
+    physical units: float32 state in, float32 action out."""
 
     def __init__(self, actor: np.ndarray, state_size: int, hidden: tuple[int, int],
-                 scale: np.ndarray):
+                 scale: np.ndarray, dtype: torch.dtype = torch.float64):
         super().__init__()
+        self.dtype = dtype
         layout = networks.actor_layout(state_size, hidden, 2)
-        p = layout.views(torch.from_numpy(np.array(actor, dtype=np.float64)))
+        p = layout.views(torch.from_numpy(np.array(actor, dtype=np.float32)).to(dtype))
         layers: list[torch.nn.Module] = []
         for n in ("1", "2", "3"):
             w = p["w" + n]  # (in, out); Linear keeps (out, in)
-            lin = torch.nn.Linear(w.shape[0], w.shape[1], dtype=torch.float64)
+            lin = torch.nn.Linear(w.shape[0], w.shape[1], dtype=dtype)
             with torch.no_grad():
                 lin.weight.copy_(w.t())
                 lin.bias.copy_(p["b" + n])
             layers += [lin, torch.nn.ReLU() if n != "3" else torch.nn.Tanh()]
         self.mu = torch.nn.Sequential(*layers)
-        self.register_buffer("scale", torch.tensor(np.asarray(scale), dtype=torch.float64))
+        self.register_buffer("scale", torch.tensor(np.asarray(scale), dtype=dtype))
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
-        return (self.mu(state.to(torch.float64)) * self.scale).to(torch.float32)
+        return (self.mu(state.to(self.dtype)) * self.scale).to(torch.float32)
 
 
-def physical_actor(policy: WeightsPolicy) -> PhysicalActor:
-    """The policy's actor as a torch module: (batch, 17) state -> (batch, 2) rad, throttle.
+def physical_actor(policy: WeightsPolicy, precision: str = "float64") -> PhysicalActor:
+    """The policy's actor as a torch module: (batch, 17) state -> (batch, 2) rad, throttle,
+    computing in `precision` (one of `PRECISIONS`).
 
     Raises:
-        ConfigError: not the paper's MLP actor (the deep-sets actor is not exported yet).
+        ConfigError: not the paper's MLP actor (the deep-sets actor is not exported yet), or an
+            unknown precision.
     """
+    if precision not in PRECISIONS:
+        raise ConfigError(f"precision = {precision!r}; allowed: {list(PRECISIONS)}")
     if policy.agent_config.architecture != "mlp":
         raise ConfigError(f"ONNX export supports architecture 'mlp' (the paper's actor); this "
                           f"policy's is {policy.agent_config.architecture!r}")
     task = policy.task_config
     return PhysicalActor(policy.actor, task.state_size, policy.agent_config.hidden,
-                         np.array([task.uav.max_steer, task.uav.max_throttle])).eval()
+                         np.array([task.uav.max_steer, task.uav.max_throttle]),
+                         getattr(torch, precision)).eval()
 
 
-def export(checkpoint: str | Path, out: str | Path) -> Path:
+def export(checkpoint: str | Path, out: str | Path, precision: str = "float64") -> Path:
     """Writes the actor of a flock_mj policy or training checkpoint as an ONNX file.
 
     Args:
         checkpoint: a policy file (assets/policies/*.pt, `--export` of training) or a training
             checkpoint.pt.
         out: the .onnx file to write.
+        precision: the graph's arithmetic, one of `PRECISIONS`: "float64" (the default) gives
+            `load_policy`'s actions to float32 rounding; "float32" is faster on small batches.
 
     Raises:
         CheckpointError: `checkpoint` is missing or not a flock_mj checkpoint.
+        ConfigError: an unknown precision, or an actor that is not the paper's MLP.
     """
     policy = WeightsPolicy.load(checkpoint)
-    module = physical_actor(policy)
+    module = physical_actor(policy, precision)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     _torch_export(module, policy.task_config.state_size, out)
     model = onnx.load(str(out))
     meta = {META_TASK: to_dict(policy.task_config), META_AGENT: to_dict(policy.agent_config),
-            META_INFO: {**policy.meta, "source": str(checkpoint)}}
+            META_INFO: {**policy.meta, "source": str(checkpoint), "precision": precision}}
     for key, value in meta.items():
         model.metadata_props.add(key=key, value=json.dumps(value))
     model.doc_string = (f"flock_mj policy: state (batch, {policy.task_config.state_size}) "
                         f"float32 in [-1, 1] -> action (batch, 2) float32, steering rad and "
-                        f"throttle")
+                        f"throttle; computed in {precision}")
     onnx.checker.check_model(model, full_check=True)
     onnx.save(model, str(out))
     return out
