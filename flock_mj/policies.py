@@ -16,8 +16,9 @@ ASSETS = Path(__file__).resolve().parent.parent / "assets"
 SHIPPED = {"protocol1": ASSETS / "policies" / "protocol1.pt",
            "protocol2": ASSETS / "policies" / "protocol2.pt",
            "swarm": ASSETS / "policies" / "swarm.pt"}
-"""Policies trained by `scripts/train.py` and committed under assets/policies/: the paper's
-Protocol I and II (3 UAVs), and the large-flock policy (`--preset swarm`, 3-20 UAVs)."""
+"""Policies trained by `scripts/train_seeds.py` and committed under assets/policies/, each the
+median of its seeds by K = 7 success: the paper's Protocol I and II (`--preset table2_p1` and
+`table2_p2`, 3-7 UAVs), and the large-flock policy (`--preset swarm`, 3-20 UAVs)."""
 
 
 def _greedy(**kwargs: Any) -> Policy:

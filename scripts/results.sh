@@ -14,6 +14,7 @@ A=$P/ablations
 eval_() { "$FLOCK_PY" scripts/evaluate.py --episodes 200 "$@"; }
 
 eval_ --policies protocol1 protocol2 --sizes 3 5 7 --out docs/results/table2
+eval_ --policies $P/sb3_td3.pt --sizes 3 5 7 --out docs/results/sb3_td3
 "$FLOCK_PY" scripts/export_onnx.py --policy protocol1 --out out/protocol1.onnx
 eval_ --policies out/protocol1.onnx --sizes 3 5 7 --out docs/results/table2_onnx
 eval_ --policies $A/default_protocol1.pt $A/default_protocol2.pt --out docs/results/ablation_default

@@ -8,7 +8,8 @@ from pathlib import Path
 
 SECTIONS: dict[str, tuple[str, ...]] = {
     "table2": ("docs/results/table2.md",),
-    "reward-ablation": ("docs/results/table2.md", "docs/results/ablation_amp15.md",
+    "table2-extra": ("docs/results/sb3_td3.md", "docs/results/table2_onnx.md"),
+    "reward-ablation": ("docs/results/ablation_default.md", "docs/results/ablation_amp15.md",
                         "docs/results/ablation_printed_amp3.md",
                         "docs/results/table2_paper_faithful.md"),
     "study": ("docs/results/study/study.md",),
@@ -17,6 +18,9 @@ SECTIONS: dict[str, tuple[str, ...]] = {
 """README section -> the tables it shows; several tables are merged under the first header."""
 VERBATIM: dict[str, str] = {
     "swarm-seeds": "docs/results/swarm_seeds.md",
+    "seeds-p1": "docs/results/seeds_p1.md",
+    "seeds-p2": "docs/results/seeds_p2.md",
+    "seeds-p1-k3": "docs/results/seeds_p1_k3.md",
 }
 """README section -> a report shown whole (its tables and their headings), title line dropped."""
 

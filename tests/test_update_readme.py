@@ -31,7 +31,8 @@ def _run(cwd: Path, readme: Path) -> str:
 def test_update_readme_fills_the_markers_of_a_copy(tmp_path: Path) -> None:
     results = tmp_path / "docs" / "results"
     _table(results / "table2.md", ["| p1 | 3 | 97% |", "| p1 | 5 | 98% |"], "Table 2")
-    ablations = {"ablation_amp15.md": "| a15 | 3 | 90% |",
+    ablations = {"ablation_default.md": "| d | 3 | 95% |",
+                 "ablation_amp15.md": "| a15 | 3 | 90% |",
                  "ablation_printed_amp3.md": "| pr3 | 3 | 80% |",
                  "table2_paper_faithful.md": "| pf | 3 | 70% |"}
     for name, row in ablations.items():
@@ -43,8 +44,7 @@ def test_update_readme_fills_the_markers_of_a_copy(tmp_path: Path) -> None:
     out = _run(tmp_path, readme)
     text = readme.read_text()
     assert _between(text, "table2") == [*HEAD, "| p1 | 3 | 97% |", "| p1 | 5 | 98% |"]
-    assert _between(text, "reward-ablation") == [
-        *HEAD, "| p1 | 3 | 97% |", "| p1 | 5 | 98% |", *ablations.values()]
+    assert _between(text, "reward-ablation") == [*HEAD, *ablations.values()]
     assert _between(text, "study") == _between(original, "study")
     assert "skip study" in out
     # Outside the markers nothing changed.
