@@ -17,8 +17,9 @@ SHIPPED = {"protocol1": ASSETS / "policies" / "protocol1.pt",
            "protocol2": ASSETS / "policies" / "protocol2.pt",
            "swarm": ASSETS / "policies" / "swarm.pt"}
 """Policies trained by `scripts/train_seeds.py` and committed under assets/policies/, each the
-median of its seeds by K = 7 success: the paper's Protocol I and II (`--preset table2_p1` and
-`table2_p2`, 3-7 UAVs), and the large-flock policy (`--preset swarm`, 3-20 UAVs)."""
+median of its seeds by K = 7 success: the paper's Protocol I (`--preset table2_mixed_p1`, 3-7
+UAVs) and II (`--preset table2_p2`, 3 UAVs), and the large-flock policy (`--preset swarm`,
+3-20 UAVs)."""
 
 
 def _greedy(**kwargs: Any) -> Policy:

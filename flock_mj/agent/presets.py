@@ -11,19 +11,30 @@ step (two Protocol I slots) against the step penalty of 3, so every step spent i
 still costs at least 1 and arriving always beats loitering, whatever the flock size (eq. (3)
 never sees more than two neighbours).
 The default reward (amplitude 3) pays up to 6, so hovering for 500 steps out-earns arriving:
-trained with it, some seeds never learn to arrive (docs/results/seeds_p1_default.md)."""
+trained with it, some seeds never learn to arrive (the issue tracker's seed 2 of Protocol I)."""
 
-TABLE2_SIZES = (3, 5, 7)
-"""The flock sizes of Table 2; the table2 presets train on a mix of them."""
+MIXED_SIZES = (3, 5, 7)
+"""The flock sizes of Table 2, which the table2_mixed presets draw each episode's K from."""
 
 
 def _table2(protocol: str) -> dict[str, Any]:
-    """The Table 2 configuration for `protocol`: the default DDPG on the 17-number state, with
-    the loitering-free reward and episodes drawing K from Table 2's sizes. The replay grows
+    """The paper's protocol for `protocol`: the default TrainConfig (1000 episodes with 3 UAVs,
+    the paper's MLP and 17-number state) with the loitering-free reward, the one change from
+    the configuration of the earlier shipped policies. Protocol II ships with it; Protocol I
+    ships with `_table2_mixed`, as one of five seeds of this one fell to 34.5 % at K = 7
+    (docs/results/seeds_p1_k3.md). `flock_sizes` (3,) draws
+    K = 3 every episode through the flock-size generator (as the runs that made the shipped
+    policies did; the default () takes task.num_uavs = 3 without a draw)."""
+    return {"episodes": 1000, "flock_sizes": (3,),
+            "task": {"protocol": protocol, "reward": LOITER_FREE_REWARD}}
+
+
+def _table2_mixed(protocol: str) -> dict[str, Any]:
+    """`_table2` with episodes drawing K from Table 2's sizes, so that 5 and 7 are no longer
+    unseen (the paper trains with 3 only): the shipped Protocol I configuration, every one of
+    its five seeds at 93 % or more at K = 7 (docs/results/seeds_p1_mixed.md). The replay grows
     with the mean flock size (5 against 3), so it still holds the same number of steps."""
-    return {"episodes": 1000, "flock_sizes": TABLE2_SIZES,
-            "task": {"protocol": protocol, "reward": LOITER_FREE_REWARD},
-            "agent": {"replay_size": 50_000}}
+    return {**_table2(protocol), "flock_sizes": MIXED_SIZES, "agent": {"replay_size": 50_000}}
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -37,9 +48,11 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "table2_p1": _table2("I"),
     "table2_p2": _table2("II"),
+    "table2_mixed_p1": _table2_mixed("I"),
+    "table2_mixed_p2": _table2_mixed("II"),
 }
 """Preset name -> nested TrainConfig values. No preset is the default TrainConfig (the
-configuration of the first shipped policies, kept for the ablation tables)."""
+configuration of the earlier shipped policies, kept for the ablation tables)."""
 
 
 def preset(name: str | None) -> dict[str, Any]:
