@@ -77,7 +77,7 @@ def test_seed_report_matches_its_json_and_names_the_worst_seed(tmp_path):
     assert cols[2:7] == [f"{100 * v:.1f}%" for v in k7.values()]
     assert cols[7].startswith(f"{100 * agg['mean']:.1f}% [{100 * agg['mean_ci'][0]:.1f}%")
     assert cols[9] == "2 (0.0%)"
-    assert "seed 5 (shipped)" in md.read_text()
+    assert "seed 5 (median)" in md.read_text()
     crash = next(a for a in data["aggregates"] if a["metric"] == "crash_rate"
                  and a["num_uavs"] == 7)
     assert crash["worst_seed"] == 5  # the most crashes is the worst

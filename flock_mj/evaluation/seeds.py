@@ -162,7 +162,7 @@ def seed_markdown(aggs: Sequence[Aggregate], shipped: int | None = None) -> str:
     for metric in dict.fromkeys(a.metric for a in aggs):
         rows = [a for a in aggs if a.metric == metric]
         seeds = list(rows[0].values)
-        names = [f"seed {s}" + (" (shipped)" if s == shipped else "") for s in seeds]
+        names = [f"seed {s}" + (" (median)" if s == shipped else "") for s in seeds]
         head = ["K", "protocol", *names, "mean [95% CI]", "IQM [95% CI]", "worst seed"]
         lines = [f"**{metric}** across {len(seeds)} seeds", "",
                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

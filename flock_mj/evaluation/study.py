@@ -11,8 +11,8 @@ from pathlib import Path
 from flock_mj.evaluation.report import markdown_table
 from flock_mj.evaluation.runner import EVAL_SEED_START, Cell, evaluate
 
-CONTROLLERS = ("protocol1", "protocol2", "swarm", "classic", "classic_scaled", "greedy",
-               "random")
+CONTROLLERS = ("protocol1", "protocol2", "swarm", "swarm_safe", "classic", "classic_scaled",
+               "greedy", "random")
 SIZES = (3, 5, 7, 10, 20, 50)
 
 
