@@ -12,9 +12,9 @@ from flock_mj.evaluation.runner import EVAL_SEED_START
 SEEDS = range(EVAL_SEED_START, EVAL_SEED_START + 12)
 """The first 12 of the 200 cities of docs/results/table2.md."""
 MINIMUM = 10
-"""Successes required of 12. Table 2 (200 episodes, K = 3): 97.0% for protocol1 and 98.0% for
-protocol2, 95% Wilson lower bounds 93.6% and 95.0%. A policy at 93.6% would fall below 10/12
-with probability 3.7%; one degraded to 60% would reach it with probability 8%."""
+"""Successes required of 12. Table 2 (200 episodes, K = 3): 99.5% for protocol1 and 97.5% for
+protocol2, 95% Wilson lower bounds 97.2% and 94.3%. A policy at 94.3% would fall below 10/12
+with probability 3%; one degraded to 60% would reach it with probability 8%."""
 
 
 @pytest.mark.parametrize(("name", "protocol"), [("protocol1", "I"), ("protocol2", "II")])
