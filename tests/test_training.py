@@ -256,7 +256,9 @@ def test_policy_checkpoint_rebuilds_network_and_task(trained):
     for k in (1, 3, 50):
         state = rng.uniform(-1, 1, (k, 17)).astype(np.float32)
         expected = trainer.agent.act(state) * trainer.scale
-        np.testing.assert_array_equal(policy({"state": state}), expected)
+        # The policy computes in float64 on the same float32 weights (agent.policy), the
+        # trainer's actor in float32: equal to float32 rounding.
+        np.testing.assert_allclose(policy({"state": state}), expected, rtol=0, atol=1e-6)
 
 
 def test_missing_checkpoint(tmp_path):
