@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Regenerates every README results table from the committed policies (no training): Table 2,
 # the reward and large-flock ablations, the study, then copies them into the README.
-# About 40 min on the 2-core machine. Study cells whose policy file and inference are
-# unchanged are reused (scripts/study.py); the across-seed tables need their training runs
-# (scripts/train_seeds.py, commands in the README).
+# 11 min on the 2-core machine with the study's cells reused (about 30 min without): study
+# cells whose policy file and inference are unchanged are reused (scripts/study.py). The
+# across-seed tables need their training runs (scripts/train_seeds.py, commands in the README).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export FLOCK_EXTRAS="${FLOCK_EXTRAS:-dev,onnx}"  # the exported-file row needs onnxruntime
