@@ -9,6 +9,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from flock_mj.errors import CheckpointError, ConfigError
 from flock_mj.evaluation.rollout import Policy
 
@@ -54,14 +56,23 @@ SAFE = {"swarm_safe": "swarm", "protocol1_safe": "protocol1"}
 NAMES = (*SCRIPTED, *SHIPPED, *SAFE)
 
 
-INFERENCE = "float64"
-"""How learned policies compute their actions (`agent.policy.ActorPolicy`); part of every
-fingerprint, so that cells evaluated under another arithmetic are not reused."""
+def policy_file(name: str) -> Path:
+    """The file behind a learned policy's name: the shipped file (the inner one for a SAFE
+    wrapper), else `name` as a path.
+
+    Raises:
+        CheckpointError: no such file.
+    """
+    path = SHIPPED[SAFE[name]] if name in SAFE else SHIPPED.get(name, Path(name))
+    if not path.is_file():
+        raise CheckpointError(f"no policy {name!r}: not one of {list(NAMES)} and no file {path}")
+    return path
 
 
 def fingerprint(spec: str | Path) -> str:
-    """What a saved evaluation of `spec` depends on beyond the code: the policy file's SHA-256
-    (and `INFERENCE`) for learned policies; "scripted" for code-defined controllers.
+    """What a saved evaluation of `spec` depends on beyond the code: for learned policies the
+    policy file's SHA-256 and the arithmetic learned policies compute in
+    (`agent.policy.INFERENCE_DTYPE`); "scripted" for code-defined controllers.
 
     Raises:
         CheckpointError: `spec` names no controller and no file.
@@ -69,11 +80,10 @@ def fingerprint(spec: str | Path) -> str:
     name = str(spec)
     if name in SCRIPTED:
         return "scripted"
-    path = SHIPPED[SAFE[name]] if name in SAFE else SHIPPED.get(name, Path(name))
-    if not path.is_file():
-        raise CheckpointError(f"no policy {name!r}: not one of {list(NAMES)} and no file {path}")
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-    return f"{digest}-{INFERENCE}" + ("-safe" if name in SAFE else "")
+    from flock_mj.agent.policy import INFERENCE_DTYPE
+
+    digest = hashlib.sha256(policy_file(name).read_bytes()).hexdigest()[:16]
+    return f"{digest}-{np.dtype(INFERENCE_DTYPE).name}" + ("-safe" if name in SAFE else "")
 
 
 def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
@@ -104,11 +114,9 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
         from flock_mj.agent.policy import ActorPolicy
         from flock_mj.baselines.safety import SafetyLayer
 
-        inner = ActorPolicy.from_checkpoint(SHIPPED[SAFE[name]])
+        inner = ActorPolicy.from_checkpoint(policy_file(name))
         return SafetyLayer(inner, inner.task_config.uav)
-    path = SHIPPED.get(name, Path(name))
-    if not path.exists():
-        raise CheckpointError(f"no policy {name!r}: not one of {list(NAMES)} and no file {path}")
+    path = policy_file(name)
     from flock_mj.agent.policy import ActorPolicy
 
     return ActorPolicy.from_checkpoint(path)

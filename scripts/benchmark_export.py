@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from flock_mj.adapters.onnx import PRECISIONS, OnnxPolicy, export
-from flock_mj.policies import SHIPPED, load_policy
+from flock_mj.policies import load_policy, policy_file
 
 
 def latency_us(policy: Callable[[dict[str, np.ndarray]], np.ndarray], states: np.ndarray,
@@ -43,7 +43,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    source = SHIPPED.get(args.policy, Path(args.policy))
+    source = policy_file(args.policy)
     with tempfile.TemporaryDirectory() as tmp:
         policies: dict[str, Callable[[dict[str, np.ndarray]], np.ndarray]] = {
             "torch": load_policy(str(source))}

@@ -8,12 +8,11 @@ throttle, checked with onnx.checker (full_check) and against the torch policy.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
 from flock_mj.adapters.onnx import PRECISIONS, OnnxPolicy, export
-from flock_mj.policies import SHIPPED, load_policy
+from flock_mj.policies import SHIPPED, load_policy, policy_file
 
 
 def main() -> None:
@@ -26,7 +25,7 @@ def main() -> None:
                         help="the graph's arithmetic (float64: torch's actions to float32 "
                              "rounding; float32: faster)")
     args = parser.parse_args()
-    source = SHIPPED.get(args.policy, Path(args.policy))
+    source = policy_file(args.policy)
     out = export(source, args.out, args.precision)
     states = np.random.default_rng(0).uniform(-1.0, 1.0, (4096, 17)).astype(np.float32)
     torch_actions = load_policy(str(source))({"state": states})

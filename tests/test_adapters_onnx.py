@@ -84,9 +84,10 @@ def test_parity_with_the_torch_policy(exported: Path, flown_states: np.ndarray, 
     got = flock_mj.load_policy(str(exported))({"state": states})
     want = flock_mj.load_policy("protocol1")({"state": states})
     assert got.shape == (batch, 2) and got.dtype == np.float64
+    exact = _exact(states)
     assert np.abs(got - want).max() <= 1e-6
-    assert np.abs(want - _exact(states)).max() <= 1e-12
-    assert np.abs(got - _exact(states)).max() <= 1e-6
+    assert np.abs(want - exact).max() <= 1e-12
+    assert np.abs(got - exact).max() <= 1e-6
 
 
 def test_float32_graph_is_within_float32_error(tmp_path: Path, flown_states: np.ndarray

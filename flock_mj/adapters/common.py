@@ -76,12 +76,12 @@ def agent_observation_space(env: FlockEnvironment) -> spaces.Box | spaces.Dict:
     return spaces.Dict(parts)
 
 
-def agent_observation(observation: Mapping[str, np.ndarray], i: int, neighbours: bool
+def agent_observation(observation: Mapping[str, np.ndarray], i: int
                       ) -> np.ndarray | dict[str, np.ndarray]:
     """UAV i's row of the environment's observation, as `agent_observation_space` shapes it
     (fresh arrays: nothing is shared with the environment or with earlier calls)."""
     state = np.array(observation["state"][i], np.float32)
-    if not neighbours:
+    if NEIGHBOUR_KEYS[0] not in observation:  # the task has no large-flock observation
         return state
     out = {"state": state}
     for key in NEIGHBOUR_KEYS:

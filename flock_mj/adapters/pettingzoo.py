@@ -62,7 +62,6 @@ class FlockParallelEnv(ParallelEnv[AgentID, AgentObs, np.ndarray]):
         # One space object per agent, so that seeding one agent's space leaves the others alone.
         self.observation_spaces = {a: common.agent_observation_space(self.env)
                                    for a in self.possible_agents}
-        self._dict_obs = bool(self.env.task.config.num_neighbours)
         self.action_spaces = {a: common.action_space(self.env) for a in self.possible_agents}
         state_size = common.observation_space(self.env).shape[0]
         self.state_space = spaces.Box(-1.0, 1.0, (k * state_size,), np.float32)
@@ -87,7 +86,7 @@ class FlockParallelEnv(ParallelEnv[AgentID, AgentObs, np.ndarray]):
             self._frames.reset()
         self.agents = self.possible_agents[:]
         self._state = ts.observation["state"].ravel().copy()
-        return ({a: common.agent_observation(ts.observation, i, self._dict_obs)
+        return ({a: common.agent_observation(ts.observation, i)
                  for i, a in enumerate(self.agents)}, {a: {} for a in self.agents})
 
     def step(self, actions: Mapping[AgentID, Any]) -> tuple[
@@ -110,7 +109,7 @@ class FlockParallelEnv(ParallelEnv[AgentID, AgentObs, np.ndarray]):
         rewards, terminations, truncations, infos = {}, {}, {}, {}
         for agent in live:
             i = self._index[agent]
-            observations[agent] = common.agent_observation(obs, i, self._dict_obs)
+            observations[agent] = common.agent_observation(obs, i)
             rewards[agent] = float(ts.reward[i])
             terminations[agent] = not flying[i]
             truncations[agent] = bool(flying[i] and ts.last())

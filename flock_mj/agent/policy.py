@@ -15,6 +15,9 @@ from flock_mj.config import from_mapping, to_dict
 from flock_mj.env.task import TaskConfig
 from flock_mj.errors import CheckpointError, ConfigError
 
+INFERENCE_DTYPE = np.float64
+"""The arithmetic of every learned policy's actions (the trained weights are float32)."""
+
 
 class ActorPolicy:
     """policy(observation) -> (K, 2) action, for any K: the paper's MLP on observation["state"],
@@ -29,7 +32,7 @@ class ActorPolicy:
 
     def __init__(self, actor: np.ndarray, agent: DDPGConfig, task: TaskConfig,
                  meta: Mapping[str, Any] | None = None):
-        self._flat = torch.from_numpy(np.array(actor, dtype=np.float64))
+        self._flat = torch.from_numpy(np.array(actor, dtype=INFERENCE_DTYPE))
         self._forward = _actor_forward(self._flat, agent, task)
         self.agent_config = agent
         self.task_config = task
@@ -50,7 +53,7 @@ class ActorPolicy:
         MLP), rounded to float32 on the way in as the observation is."""
         # torch, not numpy: numpy's multi-threaded BLAS was 50x slower on these small
         # matrices when the machine was loaded (24 ms against 0.4 ms per call, K = 10).
-        x = np.asarray(inputs, dtype=np.float32).astype(np.float64)
+        x = np.asarray(inputs, dtype=np.float32).astype(INFERENCE_DTYPE)
         return self._forward(torch.from_numpy(x)).numpy()
 
     def __call__(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:

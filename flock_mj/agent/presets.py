@@ -22,15 +22,16 @@ def _table2(protocol: str) -> dict[str, Any]:
     the paper's MLP and 17-number state) with the loitering-free reward, the one change from
     the configuration of the earlier shipped policies. Protocol II ships with it; Protocol I
     ships with `_table2_mixed`, as one of five seeds of this one fell to 34.5 % at K = 7
-    (docs/results/seeds_p1_k3.md). `flock_sizes` (3,) draws
-    K = 3 every episode through the flock-size generator (as the runs that made the shipped
-    policies did; the default () takes task.num_uavs = 3 without a draw)."""
+    (docs/results/seeds_p1_k3.md). `flock_sizes` (3,) draws K = 3 every episode through the
+    flock-size generator, as the runs behind the tables did (the default () takes
+    task.num_uavs = 3 without a draw, a different random stream)."""
     return {"episodes": 1000, "flock_sizes": (3,),
             "task": {"protocol": protocol, "reward": LOITER_FREE_REWARD}}
 
 
 def _table2_mixed(protocol: str) -> dict[str, Any]:
-    """`_table2` with episodes drawing K from Table 2's sizes, so that 5 and 7 are no longer
+    """`_table2` with episodes drawing K from Table 2's sizes (Protocol I only: its one
+    Protocol II run, stopped at episode 97, had not yet arrived once), so that 5 and 7 are no longer
     unseen (the paper trains with 3 only): the shipped Protocol I configuration, every one of
     its five seeds at 93 % or more at K = 7 (docs/results/seeds_p1_mixed.md). The replay grows
     with the mean flock size (5 against 3), so it still holds the same number of steps."""
@@ -49,7 +50,6 @@ PRESETS: dict[str, dict[str, Any]] = {
     "table2_p1": _table2("I"),
     "table2_p2": _table2("II"),
     "table2_mixed_p1": _table2_mixed("I"),
-    "table2_mixed_p2": _table2_mixed("II"),
 }
 """Preset name -> nested TrainConfig values. No preset is the default TrainConfig (the
 configuration of the earlier shipped policies, kept for the ablation tables)."""
