@@ -57,11 +57,11 @@ def _orca(**kwargs: Any) -> Policy:
 
 
 def _barrier(inner: Callable[..., Policy]) -> Callable[..., Policy]:
-    """`inner` under the braking-distance barrier filter (`baselines.barrier`); keyword
+    """`inner` under the braking-distance barrier filter (`safety.barrier`); keyword
     arguments go to the filter's `BarrierConfig`."""
     def make(**kwargs: Any) -> Policy:
-        from flock_mj.baselines.barrier import BarrierFilter
         from flock_mj.env.uav import UavConfig
+        from flock_mj.safety.barrier import BarrierFilter
 
         return BarrierFilter(inner(), UavConfig(), **kwargs)
     return make
@@ -75,8 +75,11 @@ SCRIPTED: dict[str, Callable[..., Policy]] = {
 SAFE = {"swarm_safe": "swarm", "protocol1_safe": "protocol1"}
 """Shipped policies wrapped in the rangefinder safety layer (`baselines.safety`), by name."""
 BARRIER = {"swarm_barrier": "swarm"}
-"""Shipped policies wrapped in the barrier filter (`baselines.barrier`), by name."""
-NAMES = (*SCRIPTED, *SHIPPED, *SAFE, *BARRIER)
+"""Shipped policies wrapped in the barrier filter (`safety.barrier`), by name."""
+UNSHIELDED: dict[str, str] = {}
+"""Shipped policies trained inside a shield (`TrainConfig.shield`), as bare actors, by name:
+`load_policy` otherwise returns such a policy inside its shield."""
+NAMES = (*SCRIPTED, *SHIPPED, *SAFE, *BARRIER, *UNSHIELDED)
 
 
 def policy_file(name: str) -> Path:
@@ -86,7 +89,7 @@ def policy_file(name: str) -> Path:
     Raises:
         CheckpointError: no such file.
     """
-    wrapped = SAFE.get(name) or BARRIER.get(name)
+    wrapped = SAFE.get(name) or BARRIER.get(name) or UNSHIELDED.get(name)
     path = SHIPPED[wrapped] if wrapped else SHIPPED.get(name, Path(name))
     if not path.is_file():
         raise CheckpointError(f"no policy {name!r}: not one of {list(NAMES)} and no file {path}")
@@ -107,7 +110,8 @@ def fingerprint(spec: str | Path) -> str:
     from flock_mj.agent.policy import INFERENCE
 
     digest = hashlib.sha256(policy_file(name).read_bytes()).hexdigest()[:16]
-    wrapper = "-safe" if name in SAFE else "-barrier" if name in BARRIER else ""
+    wrapper = ("-safe" if name in SAFE else "-barrier" if name in BARRIER
+               else "-unshielded" if name in UNSHIELDED else "")
     return f"{digest}-{INFERENCE}{wrapper}"
 
 
@@ -143,11 +147,21 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
         return SafetyLayer(inner, inner.task_config.uav)
     if name in BARRIER:
         from flock_mj.agent.policy import ActorPolicy
-        from flock_mj.baselines.barrier import BarrierFilter
+        from flock_mj.safety.barrier import BarrierFilter
 
         inner = ActorPolicy.from_checkpoint(policy_file(name))
         return BarrierFilter(inner, inner.task_config.uav)
-    path = policy_file(name)
     from flock_mj.agent.policy import ActorPolicy
 
-    return ActorPolicy.from_checkpoint(path)
+    actor = ActorPolicy.from_checkpoint(policy_file(name))
+    if name in UNSHIELDED or actor.shield == "none":
+        return actor
+    return shielded(actor)
+
+
+def shielded(actor: Any) -> Policy:
+    """A learned actor inside the shield it was trained in (`TrainConfig.shield`)."""
+    from flock_mj.safety.barrier import BarrierFilter
+
+    task = actor.task_config
+    return BarrierFilter(actor, task.uav, neighbour_radius=task.neighbour_radius)

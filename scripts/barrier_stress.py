@@ -15,8 +15,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import test_barrier as tb
 
-from flock_mj.baselines.barrier import BarrierFilter
 from flock_mj.baselines.controllers import RandomController
+from flock_mj.safety.barrier import BarrierFilter
 
 UAV = tb.UAV
 tot = {}

@@ -9,10 +9,12 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "flock_mj"
-LAYERS = ("env", "agent", "baselines", "adapters", "evaluation", "viz", "commands")
+LAYERS = ("env", "safety", "agent", "baselines", "adapters", "evaluation", "viz", "commands")
 FORBIDDEN = {
-    "env": {"agent", "baselines", "adapters", "evaluation", "viz", "policies", "policy_api",
-            "cli", "commands"},
+    "env": {"safety", "agent", "baselines", "adapters", "evaluation", "viz", "policies",
+            "policy_api", "cli", "commands"},
+    "safety": {"agent", "baselines", "adapters", "evaluation", "viz", "policies", "cli",
+               "commands"},
     "agent": {"baselines", "adapters", "evaluation", "viz", "policies", "cli", "commands"},
     "baselines": {"agent", "adapters", "evaluation", "viz", "policies", "cli", "commands"},
     "adapters": {"evaluation", "viz", "policies", "cli", "commands"},
@@ -22,20 +24,22 @@ FORBIDDEN = {
     "config": {"commands"},
     "errors": {"commands"},
     "policies": {"evaluation", "viz", "cli", "commands"},
-    "policy_api": {"env", "agent", "baselines", "adapters", "evaluation", "viz", "policies",
-                   "cli", "commands", "config", "errors"},
+    "policy_api": {"env", "safety", "agent", "baselines", "adapters", "evaluation", "viz",
+                   "policies", "cli", "commands", "config", "errors"},
 }
 """Layer (or top-level module) -> the flock_mj subpackages and top-level modules it must not
 import. `commands` (the user commands) is the top layer: only `flock_mj.__main__` imports it."""
 LAZY_ONLY = {("adapters", "viz")}
 """(layer, layer above) pairs allowed inside a function only: adapters' render() frames."""
 RANK = {"errors": 0, "policy_api": 0, "config": 1, "cli": 2,
-        "env": 3, "agent": 4, "baselines": 4, "adapters": 5, "policies": 6, "evaluation": 7,
-        "viz": 8, "commands": 9, "__main__": 10}
-"""Package level, bottom to top: env < agent, baselines < adapters < evaluation < viz <
-commands. The top-level modules sit where they belong: errors, policy_api (the policy
-contract), config and cli (flag parsing) below every layer, policies (`load_policy`, which
-builds the controllers of baselines, agent and adapters) between adapters and evaluation,
+        "env": 3, "safety": 4, "agent": 5, "baselines": 5, "adapters": 6, "policies": 7,
+        "evaluation": 8, "viz": 9, "commands": 10, "__main__": 11}
+"""Package level, bottom to top: env < safety < agent, baselines < adapters < evaluation < viz
+< commands (safety, the barrier filter on observations, sits under both the training loop that
+shields its exploration with it and the controllers wrapped in it). The top-level modules sit
+where they belong: errors, policy_api (the policy contract), config and cli (flag parsing)
+below every layer, policies (`load_policy`, which builds the controllers of baselines, agent
+and adapters) between adapters and evaluation,
 __main__ on top. Every import, lazy ones inside functions included, points strictly down
 (agent and baselines never import each other), except the LAZY_ONLY allowances."""
 GL_OR_PLOTS = ("matplotlib", "OpenGL", "mujoco.egl", "mujoco.osmesa", "mujoco.glfw",

@@ -12,19 +12,19 @@ import pytest
 from env_helpers import teleport
 
 import flock_mj
-from flock_mj.baselines.barrier import (
-    BarrierConfig,
-    BarrierFilter,
-    braking_distance,
-    closest_points,
-    stopping_distance,
-)
 from flock_mj.baselines.controllers import GreedyController, RandomController
 from flock_mj.env import task as task_module
 from flock_mj.env.suite import FlockEnvironment
 from flock_mj.env.uav import UavConfig, wrap_angles
 from flock_mj.env.world import City
 from flock_mj.evaluation.rollout import run_episode
+from flock_mj.safety.barrier import (
+    BarrierConfig,
+    BarrierFilter,
+    braking_distance,
+    closest_points,
+    stopping_distance,
+)
 
 UAV = UavConfig()
 Policy = Callable[[Mapping[str, np.ndarray]], np.ndarray]

@@ -16,6 +16,8 @@ from flock_mj.env.uav import UavConfig
 from flock_mj.errors import ConfigError
 
 ARCHITECTURES = ("mlp", "deepsets")
+SHIELDS = ("none", "barrier")
+"""`TrainConfig.shield`: no shield, or the braking-distance barrier filter (`safety.barrier`)."""
 EVAL_SEED_START = 1_000_000
 """Evaluation cities use seeds from here on (`flock_mj.evaluation`); training seeds
 (`TrainConfig.seed`, which also draws the training cities) stay below it."""
@@ -57,6 +59,10 @@ class DDPGConfig:
     critic of `flock_mj.agent.swarm` over the state and the k-nearest neighbourhood."""
     embed_size: int = 64
     """Width of the deep-sets neighbour encoder (architecture "deepsets")."""
+    smoothness: float = 0.0
+    """lambda_T of CAPS's temporal smoothness term (Mysore et al. 2021): the actor also
+    minimises lambda_T * mean ||mu(s) - mu(s')||^2 over the batch's consecutive states, in the
+    normalised action units (architecture "deepsets"; 0 leaves Table 1's update unchanged)."""
 
     def __post_init__(self) -> None:
         normalise(self)  # numpy scalars to Python numbers; the tuples' lengths checked
@@ -81,6 +87,11 @@ class DDPGConfig:
         check_range(name, "adam_eps", self.adam_eps, 0.0, low_open=True)
         check_choice(name, "architecture", self.architecture, ARCHITECTURES)
         check_int(name, "embed_size", self.embed_size, 1)
+        check_range(name, "smoothness", self.smoothness, 0.0)
+        if self.smoothness > 0 and self.architecture == "mlp":
+            raise ConfigError(f"smoothness = {self.smoothness} needs architecture 'deepsets' "
+                              "(the paper's hand-written MLP update has no smoothness term); "
+                              "allowed: smoothness 0 with 'mlp'")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +124,11 @@ class TrainConfig:
     flock_sizes: tuple[int, ...] = ()
     """Train across flock sizes: each episode's K is drawn uniformly from these (the noise
     generator draws it); empty: every episode uses task.num_uavs."""
+    shield: str = "none"
+    """"barrier": every exploring action passes the barrier filter (`safety.barrier`) before
+    the environment sees it, and the replay stores the action flown (shielded RL: the policy
+    learns around the filter); the exported policy flies inside the same filter
+    (`load_policy`). "none": the actor's actions fly as they are."""
 
     def __post_init__(self) -> None:
         normalise(self)  # numpy scalars to Python numbers; None for a nested config refused
@@ -122,6 +138,7 @@ class TrainConfig:
         check_int("TrainConfig", "seed", self.seed, 0, EVAL_SEED_START - 1)
         check_int("TrainConfig", "threads", self.threads, 1)
         check_int("TrainConfig", "checkpoint_every", self.checkpoint_every, 1)
+        check_choice("TrainConfig", "shield", self.shield, SHIELDS)
         for i, k in enumerate(self.flock_sizes):
             check_int("TrainConfig", f"flock_sizes[{i}]", k, 1)
         if self.agent.architecture == "mlp" and self.task.num_neighbours > 0:

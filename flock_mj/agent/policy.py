@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from flock_mj.agent import checkpoint, inference, networks, swarm
-from flock_mj.agent.config import DDPGConfig
+from flock_mj.agent.config import SHIELDS, DDPGConfig
 from flock_mj.config import from_mapping, to_dict
 from flock_mj.env.task import TaskConfig
 from flock_mj.errors import CheckpointError, ConfigError
@@ -39,11 +39,14 @@ class ActorPolicy:
     """`policy_api.Policy`: a fixed function of the observation."""
 
     def __init__(self, actor: np.ndarray, agent: DDPGConfig, task: TaskConfig,
-                 meta: Mapping[str, Any] | None = None):
+                 meta: Mapping[str, Any] | None = None, shield: str = "none"):
         self._forward = _actor_forward(np.array(actor, dtype=INFERENCE_DTYPE), agent, task)
         self.agent_config = agent
         self.task_config = task
         """The task the actor was trained on (flock size, protocol, reward)."""
+        self.shield = shield
+        """The shield the actor was trained inside (`TrainConfig.shield`): `load_policy`
+        returns the actor inside it; this object is the bare actor."""
         self.meta = dict(meta or {})
         self._scale = np.array([task.uav.max_steer, task.uav.max_throttle])
         self._neighbours = task.num_neighbours
@@ -82,7 +85,12 @@ class ActorPolicy:
             if agent.architecture == "deepsets" and isinstance(saved.get("actor_net"), dict):
                 actor = torch.cat([t.reshape(-1) for t in saved["actor_net"].values()])
         actor = checkpoint.check_tensor({"actor": actor}, "actor", size, path)
-        return cls(actor.numpy(), agent, task, {"path": str(path), **config.get("meta", {})})
+        shield = config.get("shield", "none")
+        if shield not in SHIELDS:
+            raise CheckpointError(f"checkpoint {path} names shield {shield!r}; allowed: "
+                                  f"{list(SHIELDS)}")
+        return cls(actor.numpy(), agent, task, {"path": str(path), **config.get("meta", {})},
+                   shield)
 
 
 def actor_size(agent: DDPGConfig, task: TaskConfig) -> int:

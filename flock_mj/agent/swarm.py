@@ -134,8 +134,12 @@ class SwarmDDPG:
         critic_loss = (q - y).square().mean()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
-        q_pi = self.critic_net(s, self.actor_net(s))
+        mu = self.actor_net(s)
+        q_pi = self.critic_net(s, mu)
         actor_loss = -q_pi.mean()
+        if self.config.smoothness > 0:  # CAPS's temporal term: consecutive actions stay close
+            actor_loss = actor_loss + self.config.smoothness * (
+                mu - self.actor_net(s2)).square().sum(1).mean()
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward(inputs=list(self.actor_net.parameters()))
         self.critic_opt.step()

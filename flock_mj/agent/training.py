@@ -21,6 +21,7 @@ from flock_mj.config import changed_fields, from_mapping, to_dict
 from flock_mj.env import rewards, suite
 from flock_mj.env.task import TaskConfig
 from flock_mj.errors import CheckpointError, FlockError
+from flock_mj.safety.barrier import BarrierFilter
 
 
 class TrainingDivergedError(FlockError):
@@ -29,7 +30,7 @@ class TrainingDivergedError(FlockError):
 
 
 LOG_FIELDS = ("episode", "num_uavs", "steps", "total_steps", "updates", "return", "success",
-              "arrived", "crash_rate", "collision_rate", "critic_loss", "actor_loss", "mean_q",
+              "arrived", "crash_rate", "collision_rate", "shielded", "critic_loss", "actor_loss", "mean_q",
               *(f"term_{t}" for t in rewards.TERMS), "wall_s", "updates_per_s")
 
 
@@ -89,6 +90,8 @@ class Trainer:
         self.noise_std = normalised_noise_std(config.agent, uav)
         """Exploration noise std in normalised units; the steering std is given in units of pi
         (§3.1)."""
+        self.shield = shield(config.shield, self.task_config)
+        """The filter every exploring action passes (None: no shield)."""
 
     # ------------------------------------------------------------------------------------------
     def explore(self, inputs: np.ndarray) -> np.ndarray:
@@ -112,7 +115,7 @@ class Trainer:
         env = self.envs[k]
         ts = env.reset()
         returns, terms, losses = np.zeros(k), np.zeros(len(rewards.TERMS)), torch.zeros(3)
-        steps = updates = 0
+        steps = updates = shielded = flying = 0
         state = swarm.agent_input(ts.observation, self.num_neighbours)
         active = ts.observation["active"] > 0.5
         while not ts.last():
@@ -120,7 +123,13 @@ class Trainer:
                 action = self.explore(state)
             except TrainingDivergedError as e:
                 raise self._diverged(f"{e} at step {steps + 1}", updates, losses) from None
-            ts = env.step(action * self.scale)
+            flown = action * self.scale
+            if self.shield is not None:  # the replay stores what flew (shielded RL)
+                flown = self.shield.filter(ts.observation, flown)
+                action = (flown / self.scale).astype(np.float32)
+                shielded += int(self.shield.last_modified.sum())
+                flying += int(active.sum())
+            ts = env.step(flown)
             next_state = swarm.agent_input(ts.observation, self.num_neighbours)
             next_active = ts.observation["active"] > 0.5
             # Only UAVs flying before the step store a transition; arriving or crashing ends a
@@ -147,6 +156,7 @@ class Trainer:
             "return": float(returns.mean()), "success": float(outcome.success),
             "arrived": float(outcome.arrived.mean()), "crash_rate": float(outcome.crashed.mean()),
             "collision_rate": float(outcome.collided.mean()),
+            "shielded": shielded / max(flying, 1),
             "critic_loss": means[0], "actor_loss": means[1], "mean_q": means[2],
             **{f"term_{t}": float(v / k) for t, v in zip(rewards.TERMS, terms, strict=True)},
         }
@@ -222,6 +232,15 @@ class Trainer:
                            "train_wall_s": round(self.wall_s, 1), **(meta or {})}}
         checkpoint.save_atomic({"format": checkpoint.POLICY_FORMAT, "config": json.dumps(config),
                                 "actor": self.agent.actor.clone()}, path)
+
+
+def shield(kind: str, task: TaskConfig) -> BarrierFilter | None:
+    """The training shield `kind` (`TrainConfig.shield`) for `task`, reading the same
+    neighbour slots as the actor (None for "none"); `load_policy` wraps an exported actor
+    trained with it in the same filter."""
+    if kind == "none":
+        return None
+    return BarrierFilter(None, task.uav, neighbour_radius=task.neighbour_radius)
 
 
 def train_config(values: dict[str, Any] | None = None) -> TrainConfig:

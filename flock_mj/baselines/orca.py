@@ -50,11 +50,11 @@ from typing import Any
 
 import numpy as np
 
-from flock_mj.baselines import flockmates
 from flock_mj.config import check_int, check_range, field_names
 from flock_mj.env.uav import UavConfig
 from flock_mj.errors import ConfigError
 from flock_mj.policy_api import NO_TASK, Observation
+from flock_mj.safety import flockmates
 
 try:
     import pyrvo

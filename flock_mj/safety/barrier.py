@@ -36,11 +36,11 @@ from typing import Any
 
 import numpy as np
 
-from flock_mj.baselines import flockmates
 from flock_mj.config import check_choice, check_range, field_names
 from flock_mj.env.uav import UavConfig
 from flock_mj.errors import ConfigError
 from flock_mj.policy_api import Observation, Policy
+from flock_mj.safety import flockmates
 
 NEIGHBOUR_SOURCES = ("auto", "position", "neighbours")
 """Where flockmates are read: "neighbours" (the k-nearest slots), "position" (every flying UAV
@@ -129,7 +129,8 @@ class BarrierFilter:
     """inner(obs) made safe: the closest candidate action that keeps the barrier.
 
     Args:
-        inner: the nominal policy, obs -> (K, 2).
+        inner: the nominal policy, obs -> (K, 2); None for a filter that is only given
+            nominal actions (`filter`), as training's shield is.
         uav: the UAV's limits and rangefinder fan (`TaskConfig.uav`).
         config: margins, assumed geometry and candidates; fields may instead be given as
             keyword arguments (`BarrierFilter(p, uav, uav_margin=2.0)`).
@@ -146,7 +147,7 @@ class BarrierFilter:
         ConfigError: an unknown keyword argument or a value out of range.
     """
 
-    def __init__(self, inner: Policy, uav: UavConfig, config: BarrierConfig | None = None,
+    def __init__(self, inner: Policy | None, uav: UavConfig, config: BarrierConfig | None = None,
                  **overrides: Any):
         unknown = sorted(set(overrides) - set(field_names(BarrierConfig)))
         if unknown:
@@ -183,7 +184,8 @@ class BarrierFilter:
     def per_uav(self) -> bool:
         """`policy_api.Policy`: each UAV's own rows suffice only with the "neighbours" source
         (the "position" source reads the others' rows) and an inner policy that is per UAV."""
-        return self.config.neighbour_source == "neighbours" and self.inner.per_uav
+        inner_per_uav = self.inner is None or self.inner.per_uav
+        return self.config.neighbour_source == "neighbours" and inner_per_uav
 
     @property
     def neighbour_radius(self) -> float:
@@ -191,17 +193,18 @@ class BarrierFilter:
         policy's task's, else the task default 100 m."""
         if self.config.neighbour_radius is not None:
             return float(self.config.neighbour_radius)
-        return float(self.inner.task_kwargs.get("neighbour_radius", 100.0))
+        kwargs = self.inner.task_kwargs if self.inner is not None else {}
+        return float(kwargs.get("neighbour_radius", 100.0))
 
     @property
     def stateful(self) -> bool:
         """`policy_api.Policy`: the inner policy's (the counters never change an action)."""
-        return self.inner.stateful
+        return self.inner is not None and self.inner.stateful
 
     @property
     def task_kwargs(self) -> dict[str, Any]:
         """`policy_api.Policy`: the inner policy's task."""
-        return dict(self.inner.task_kwargs)
+        return dict(self.inner.task_kwargs) if self.inner is not None else {}
 
     def speed_cap(self, sensing_radius: float) -> float:
         """The largest speed v with 2 d_b(v) + 2 r + m_u <= `sensing_radius`: two flockmates
@@ -226,8 +229,20 @@ class BarrierFilter:
     # ------------------------------------------------------------------------------------------
     def __call__(self, obs: Observation) -> np.ndarray:
         """(K, 2) actions: the inner policy's where they keep the barrier, else the closest
-        candidate that does (braking straight when no other does)."""
-        nominal = np.array(self.inner(obs), dtype=np.float64)
+        candidate that does (braking straight when no other does).
+
+        Raises:
+            ConfigError: the filter was built without an inner policy (use `filter`)."""
+        if self.inner is None:
+            raise ConfigError("BarrierFilter(inner=None) has no policy to call; use "
+                              "filter(obs, nominal) with the nominal actions")
+        return self.filter(obs, self.inner(obs))
+
+    def filter(self, obs: Observation, nominal: np.ndarray) -> np.ndarray:
+        """(K, 2) actions: `nominal` (action-spec units, (K, 2)) where it keeps the barrier,
+        else the closest candidate that does. The shield of training (`TrainConfig.shield`)
+        calls this with the exploring actor's actions."""
+        nominal = np.array(nominal, dtype=np.float64)
         uav = self.uav
         speed = np.asarray(obs["speed"], dtype=np.float64)
         active = np.asarray(obs["active"]) > 0.5
