@@ -15,7 +15,9 @@ from flock_mj.env.task import TaskConfig
 from flock_mj.env.uav import UavConfig
 from flock_mj.errors import ConfigError
 
-ARCHITECTURES = ("mlp", "deepsets")
+ARCHITECTURES = ("mlp", "deepsets", "attention")
+NEIGHBOUR_ARCHITECTURES = ("deepsets", "attention")
+"""The architectures that read the neighbour slots (`agent.swarm`)."""
 SHIELDS = ("none", "barrier")
 """`TrainConfig.shield`: no shield, or the braking-distance barrier filter (`safety.barrier`)."""
 EVAL_SEED_START = 1_000_000
@@ -56,13 +58,17 @@ class DDPGConfig:
     """Adam's default epsilon."""
     architecture: str = "mlp"
     """"mlp": the paper's networks on the 17-number state; "deepsets": the large-flock actor and
-    critic of `flock_mj.agent.swarm` over the state and the k-nearest neighbourhood."""
+    critic of `flock_mj.agent.swarm` over the state and the k-nearest neighbourhood (a masked
+    mean over the slots); "attention": the same with multi-head attention over the slots."""
     embed_size: int = 64
-    """Width of the deep-sets neighbour encoder (architecture "deepsets")."""
+    """Width of the neighbour encoder (architectures "deepsets" and "attention")."""
+    attention_heads: int = 4
+    """Heads of the attention encoder (architecture "attention"); divides embed_size."""
     smoothness: float = 0.0
     """lambda_T of CAPS's temporal smoothness term (Mysore et al. 2021): the actor also
     minimises lambda_T * mean ||mu(s) - mu(s')||^2 over the batch's consecutive states, in the
-    normalised action units (architecture "deepsets"; 0 leaves Table 1's update unchanged)."""
+    normalised action units (architectures "deepsets" and "attention"; 0 leaves Table 1's
+    update unchanged)."""
 
     def __post_init__(self) -> None:
         normalise(self)  # numpy scalars to Python numbers; the tuples' lengths checked
@@ -87,9 +93,14 @@ class DDPGConfig:
         check_range(name, "adam_eps", self.adam_eps, 0.0, low_open=True)
         check_choice(name, "architecture", self.architecture, ARCHITECTURES)
         check_int(name, "embed_size", self.embed_size, 1)
+        check_int(name, "attention_heads", self.attention_heads, 1, self.embed_size)
+        if self.embed_size % self.attention_heads:
+            raise ConfigError(f"DDPGConfig.attention_heads = {self.attention_heads} does not "
+                              f"divide embed_size = {self.embed_size}; allowed: its divisors")
         check_range(name, "smoothness", self.smoothness, 0.0)
         if self.smoothness > 0 and self.architecture == "mlp":
-            raise ConfigError(f"smoothness = {self.smoothness} needs architecture 'deepsets' "
+            raise ConfigError(f"smoothness = {self.smoothness} needs architecture 'deepsets' or "
+                              "'attention' "
                               "(the paper's hand-written MLP update has no smoothness term); "
                               "allowed: smoothness 0 with 'mlp'")
 
@@ -141,13 +152,17 @@ class TrainConfig:
         check_choice("TrainConfig", "shield", self.shield, SHIELDS)
         for i, k in enumerate(self.flock_sizes):
             check_int("TrainConfig", f"flock_sizes[{i}]", k, 1)
+        if self.agent.architecture in NEIGHBOUR_ARCHITECTURES and self.task.num_neighbours == 0:
+            raise ConfigError(
+                f"agent.architecture = {self.agent.architecture!r} with task.num_neighbours = 0:"
+                " it reads the neighbour slots; allowed: num_neighbours >= 1, or 'mlp'")
         if self.agent.architecture == "mlp" and self.task.num_neighbours > 0:
             # The paper's MLP reads the state alone: its policy file could not be loaded.
             raise ConfigError(
                 f"agent.architecture = 'mlp' with task.num_neighbours = "
                 f"{self.task.num_neighbours}: the MLP reads the {self.task.state_size}-number "
-                "state only; allowed: architecture 'deepsets' for num_neighbours > 0, or "
-                "num_neighbours = 0 for the MLP")
+                "state only; allowed: architecture 'deepsets' or 'attention' for "
+                "num_neighbours > 0, or num_neighbours = 0 for the MLP")
 
 
 RESUMABLE_CHANGES = frozenset({"episodes", "progress", "tensorboard", "checkpoint_every",

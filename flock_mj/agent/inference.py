@@ -85,6 +85,51 @@ def _masked_mean(encoded: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _attention(query: np.ndarray, keys: np.ndarray, values: np.ndarray, mask: np.ndarray,
+               heads: int) -> np.ndarray:
+    """(N, E) queries, (N, k, E) keys and values, (N, k) masks -> (N, E): per head, the softmax
+    of query . key / sqrt(E / heads) over the filled slots (in slot order, the largest score
+    subtracted first) weighting the values; zeros for a row with no filled slot."""
+    n, k, e = keys.shape
+    d = e // heads
+    scale = 1.0 / np.sqrt(d)
+    out = np.zeros((n, e))
+    scores = np.empty(k)
+    for r in range(n):
+        for h in range(heads):
+            lo = h * d
+            best = -np.inf
+            for s in range(k):
+                if mask[r, s] > 0.5:
+                    acc = 0.0
+                    for j in range(d):
+                        acc += query[r, lo + j] * keys[r, s, lo + j]
+                    scores[s] = acc * scale
+                    best = max(best, scores[s])
+            if best == -np.inf:
+                continue
+            total = 0.0
+            for s in range(k):
+                if mask[r, s] > 0.5:
+                    scores[s] = np.exp(scores[s] - best)
+                    total += scores[s]
+            for s in range(k):
+                if mask[r, s] > 0.5:
+                    w = scores[s] / total
+                    for j in range(d):
+                        out[r, lo + j] += w * values[r, s, lo + j]
+    return out
+
+
+def attention(query: np.ndarray, keys: np.ndarray, values: np.ndarray, mask: np.ndarray,
+              heads: int) -> np.ndarray:
+    """The attention pooling of `agent.swarm.AttentionEncoder` in row-invariant float64."""
+    c = np.ascontiguousarray
+    return _attention(c(query, dtype=np.float64), c(keys, dtype=np.float64),
+                      c(values, dtype=np.float64), c(mask, dtype=np.float64), int(heads))
+
+
 def mlp(layers: tuple[Dense, ...], x: np.ndarray) -> np.ndarray:
     """(N, I) inputs through `layers` in order, row by row -> (N, O) float64."""
     out = np.ascontiguousarray(x, dtype=np.float64)

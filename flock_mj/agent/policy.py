@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from flock_mj.agent import checkpoint, inference, networks, swarm
-from flock_mj.agent.config import SHIELDS, DDPGConfig
+from flock_mj.agent.config import NEIGHBOUR_ARCHITECTURES, SHIELDS, DDPGConfig
 from flock_mj.config import from_mapping, to_dict
 from flock_mj.env.task import TaskConfig
 from flock_mj.errors import CheckpointError, ConfigError
@@ -82,7 +82,8 @@ class ActorPolicy:
         else:
             saved = obj.get("agent", {})
             actor = saved.get("actor")
-            if agent.architecture == "deepsets" and isinstance(saved.get("actor_net"), dict):
+            if agent.architecture in NEIGHBOUR_ARCHITECTURES and isinstance(
+                    saved.get("actor_net"), dict):
                 actor = torch.cat([t.reshape(-1) for t in saved["actor_net"].values()])
         actor = checkpoint.check_tensor({"actor": actor}, "actor", size, path)
         shield = config.get("shield", "none")
@@ -95,7 +96,7 @@ class ActorPolicy:
 
 def actor_size(agent: DDPGConfig, task: TaskConfig) -> int:
     """Parameters of the actor `agent` builds for `task`."""
-    if agent.architecture == "deepsets":
+    if agent.architecture in NEIGHBOUR_ARCHITECTURES:
         net = swarm.SwarmActor(task.state_size, task.num_neighbours, agent)
         return sum(p.numel() for p in net.parameters())
     return networks.actor_layout(task.state_size, agent.hidden, 2).size
@@ -135,6 +136,33 @@ class SetForward:
         return inference.mlp(self.head, np.concatenate([x[:, :s], pooled], axis=1))
 
 
+class AttentionForward(SetForward):
+    """`swarm.SwarmActor` with the attention encoder in row-invariant float64; picklable."""
+
+    def __init__(self, flat: np.ndarray, state_size: int, num_neighbours: int,
+                 agent: DDPGConfig):
+        net = swarm.SwarmActor(state_size, num_neighbours, agent).to(torch.float64)
+        torch.nn.utils.vector_to_parameters(torch.from_numpy(flat), net.parameters())
+        enc = net.encoder
+        assert isinstance(enc, swarm.AttentionEncoder)
+        self.state_size, self.k, self.heads = state_size, num_neighbours, enc.heads
+        self.phi = _dense_layers(enc.phi, (inference.RELU, inference.RELU))
+        (self.query,) = _dense_layers(torch.nn.Sequential(enc.query), (inference.LINEAR,))
+        (self.key,) = _dense_layers(torch.nn.Sequential(enc.key), (inference.LINEAR,))
+        (self.value,) = _dense_layers(torch.nn.Sequential(enc.value), (inference.LINEAR,))
+        self.head = _dense_layers(net.head, (inference.RELU, inference.RELU, inference.TANH))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        s, k, f = self.state_size, self.k, swarm.NEIGHBOUR_SIZE
+        n = x.shape[0]
+        enc = inference.mlp(self.phi, x[:, s:s + k * f].reshape(n * k, f))
+        q = inference.mlp((self.query,), x[:, :s])
+        keys = inference.mlp((self.key,), enc).reshape(n, k, -1)
+        values = inference.mlp((self.value,), enc).reshape(n, k, -1)
+        pooled = inference.attention(q, keys, values, x[:, s + k * f:], self.heads)
+        return inference.mlp(self.head, np.concatenate([x[:, :s], pooled], axis=1))
+
+
 def _dense_layers(seq: torch.nn.Sequential, codes: tuple[int, ...]) -> tuple[inference.Dense, ...]:
     """The Linear layers of `seq`, in order, with the given activations."""
     linears = [m for m in seq if isinstance(m, torch.nn.Linear)]
@@ -146,6 +174,8 @@ def _dense_layers(seq: torch.nn.Sequential, codes: tuple[int, ...]) -> tuple[inf
 
 def _actor_forward(flat: np.ndarray, agent: DDPGConfig, task: TaskConfig
                    ) -> MlpForward | SetForward:
+    if agent.architecture == "attention":
+        return AttentionForward(flat, task.state_size, task.num_neighbours, agent)
     if agent.architecture == "deepsets":
         return SetForward(flat, task.state_size, task.num_neighbours, agent)
     return MlpForward(flat, task.state_size, agent.hidden)

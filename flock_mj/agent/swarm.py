@@ -1,5 +1,5 @@
-"""The large-flock learner: a permutation-invariant (deep sets) actor and critic over each UAV's
-own state and its k nearest neighbours, trained by the same Flocking-DDPG update.
+"""The large-flock learner: a permutation-invariant (deep sets, or attention) actor and critic
+over each UAV's own state and its k nearest neighbours, trained by the same Flocking-DDPG update.
 
 Input layout of one UAV (`agent_input`): the paper's state (S), then k neighbour slots of
 `kernels.NEIGHBOUR_FEATURES` (5 each), then the k slot masks. Each filled slot goes through
@@ -56,11 +56,58 @@ class SetEncoder(nn.Module):
         return torch.cat([own, pooled], dim=1)
 
 
+class AttentionEncoder(nn.Module):
+    """(N, S + 6k) inputs -> (N, S + E): own state joined with multi-head attention over the
+    filled slots (the ablation partner of `SetEncoder`'s mean).
+
+    Each slot is encoded by phi as in `SetEncoder`; the own state gives a query, each encoding
+    a key and a value (E split into `heads` heads of E / heads); a head's weights are the
+    softmax of query . key / sqrt(E / heads) over the filled slots only, and its output the
+    weighted sum of the values. A UAV with no filled slot pools zeros, as the mean does.
+    Permuting the slots leaves the output unchanged."""
+
+    def __init__(self, state_size: int, num_neighbours: int, embed: int, heads: int):
+        super().__init__()
+        self.state_size, self.k, self.heads = state_size, num_neighbours, heads
+        self.phi = nn.Sequential(nn.Linear(NEIGHBOUR_SIZE, embed), nn.ReLU(),
+                                 nn.Linear(embed, embed), nn.ReLU())
+        self.query = nn.Linear(state_size, embed)
+        self.key = nn.Linear(embed, embed)
+        self.value = nn.Linear(embed, embed)
+        self.out_size = state_size + embed
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        s, k, h = self.state_size, self.k, self.heads
+        own = x[:, :s]
+        slots = x[:, s:s + k * NEIGHBOUR_SIZE].reshape(-1, k, NEIGHBOUR_SIZE)
+        mask = x[:, s + k * NEIGHBOUR_SIZE:]  # (N, k)
+        n = x.shape[0]
+        enc = self.phi(slots)
+        q = self.query(own).reshape(n, 1, h, -1)
+        keys = self.key(enc).reshape(n, k, h, -1)
+        values = self.value(enc).reshape(n, k, h, -1)
+        scores = (q * keys).sum(-1) / keys.shape[-1] ** 0.5  # (N, k, h)
+        filled = (mask > 0.5).unsqueeze(-1)
+        weights = torch.softmax(scores.masked_fill(~filled, -1e9), dim=1) * filled
+        # Rows with no filled slot: every weight is 0 (the softmax's uniform row times 0).
+        pooled = (weights.unsqueeze(-1) * values).sum(1).reshape(n, -1)
+        return torch.cat([own, pooled], dim=1)
+
+
+def encoder(state_size: int, num_neighbours: int, config: DDPGConfig
+            ) -> SetEncoder | AttentionEncoder:
+    """The neighbour encoder of `config.architecture` ("deepsets" or "attention")."""
+    if config.architecture == "attention":
+        return AttentionEncoder(state_size, num_neighbours, config.embed_size,
+                                config.attention_heads)
+    return SetEncoder(state_size, num_neighbours, config.embed_size)
+
+
 class SwarmActor(nn.Module):
     def __init__(self, state_size: int, num_neighbours: int, config: DDPGConfig,
                  action_size: int = 2):
         super().__init__()
-        self.encoder = SetEncoder(state_size, num_neighbours, config.embed_size)
+        self.encoder = encoder(state_size, num_neighbours, config)
         h1, h2 = config.hidden
         self.head = nn.Sequential(nn.Linear(self.encoder.out_size, h1), nn.ReLU(),
                                   nn.Linear(h1, h2), nn.ReLU(), nn.Linear(h2, action_size),
@@ -74,7 +121,7 @@ class SwarmCritic(nn.Module):
     def __init__(self, state_size: int, num_neighbours: int, config: DDPGConfig,
                  action_size: int = 2):
         super().__init__()
-        self.encoder = SetEncoder(state_size, num_neighbours, config.embed_size)
+        self.encoder = encoder(state_size, num_neighbours, config)
         h1, h2 = config.hidden
         self.head = nn.Sequential(nn.Linear(self.encoder.out_size + action_size, h1), nn.ReLU(),
                                   nn.Linear(h1, h2), nn.ReLU(), nn.Linear(h2, 1))

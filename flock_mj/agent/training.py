@@ -14,7 +14,12 @@ import numpy as np
 import torch
 
 from flock_mj.agent import checkpoint, rundir, swarm
-from flock_mj.agent.config import RESUMABLE_CHANGES, TrainConfig, normalised_noise_std
+from flock_mj.agent.config import (
+    NEIGHBOUR_ARCHITECTURES,
+    RESUMABLE_CHANGES,
+    TrainConfig,
+    normalised_noise_std,
+)
 from flock_mj.agent.ddpg import FlockingDDPG
 from flock_mj.agent.replay import ReplayBuffer
 from flock_mj.config import changed_fields, from_mapping, to_dict
@@ -30,7 +35,8 @@ class TrainingDivergedError(FlockError):
 
 
 LOG_FIELDS = ("episode", "num_uavs", "steps", "total_steps", "updates", "return", "success",
-              "arrived", "crash_rate", "collision_rate", "shielded", "critic_loss", "actor_loss", "mean_q",
+              "arrived", "crash_rate", "collision_rate", "shielded", "critic_loss", "actor_loss",
+              "mean_q",
               *(f"term_{t}" for t in rewards.TERMS), "wall_s", "updates_per_s")
 
 
@@ -76,7 +82,7 @@ class Trainer:
         self.agent: FlockingDDPG | swarm.SwarmDDPG = (
             swarm.SwarmDDPG(config.agent, self.task_config.state_size, self.num_neighbours,
                             seed=config.seed)
-            if config.agent.architecture == "deepsets"
+            if config.agent.architecture in NEIGHBOUR_ARCHITECTURES
             else FlockingDDPG(config.agent, width, 2, seed=config.seed))
         self.replay = ReplayBuffer(config.agent.replay_size, width, 2)
         self.rng = np.random.default_rng(config.seed)
@@ -207,7 +213,7 @@ class Trainer:
     def restore(self) -> None:
         """Loads the run's checkpoint; its config must match this run's (episodes may grow)."""
         obj = checkpoint.load(self.ckpt_path, (checkpoint.TRAIN_FORMAT,))
-        saved = checkpoint.config_of(obj, self.ckpt_path)
+        saved = _with_defaults(checkpoint.config_of(obj, self.ckpt_path), self.ckpt_path)
         mine = to_dict(self.config)
         diff = sorted(k for k in (set(saved) | set(mine)) - RESUMABLE_CHANGES - {"resolved_task"}
                       if saved.get(k) != mine.get(k))
@@ -232,6 +238,20 @@ class Trainer:
                            "train_wall_s": round(self.wall_s, 1), **(meta or {})}}
         checkpoint.save_atomic({"format": checkpoint.POLICY_FORMAT, "config": json.dumps(config),
                                 "actor": self.agent.actor.clone()}, path)
+
+
+def _with_defaults(saved: dict[str, Any], path: Path) -> dict[str, Any]:
+    """A saved config with the fields it predates at their defaults, so that a checkpoint
+    written before a field was added (e.g. `DDPGConfig.smoothness`) still resumes.
+
+    Raises:
+        CheckpointError: the saved config is no valid TrainConfig.
+    """
+    values = {k: v for k, v in saved.items() if k != "resolved_task"}
+    try:
+        return {**to_dict(train_config(values)), "resolved_task": saved.get("resolved_task")}
+    except (FlockError, TypeError, ValueError) as e:
+        raise CheckpointError(f"checkpoint {path} has an invalid config: {e}") from e
 
 
 def shield(kind: str, task: TaskConfig) -> BarrierFilter | None:
