@@ -79,7 +79,8 @@ def test_empty_neighbourhood_pools_zeros_and_empty_slots_are_ignored() -> None:
     assert torch.equal(out[0, TASK.state_size:], torch.zeros(AGENT.embed_size))
     # Garbage in an empty slot's features changes nothing.
     y = x.clone()
-    y[1, TASK.state_size + 4 * swarm.NEIGHBOUR_SIZE:TASK.state_size + 5 * swarm.NEIGHBOUR_SIZE] = 7.0
+    slot5 = TASK.state_size + 4 * swarm.NEIGHBOUR_SIZE
+    y[1, slot5:slot5 + swarm.NEIGHBOUR_SIZE] = 7.0
     torch.testing.assert_close(enc(y)[1], out[1], rtol=0, atol=1e-6)
     # ... while a filled slot's features do change the pooled output.
     z = x.clone()
