@@ -40,7 +40,7 @@ from flock_mj.config import check_choice, check_range, field_names
 from flock_mj.env.uav import UavConfig
 from flock_mj.errors import ConfigError
 from flock_mj.policy_api import Observation, Policy
-from flock_mj.safety import flockmates
+from flock_mj.safety import certificate, flockmates
 
 NEIGHBOUR_SOURCES = ("auto", "position", "neighbours")
 """Where flockmates are read: "neighbours" (the k-nearest slots), "position" (every flying UAV
@@ -389,38 +389,14 @@ class BarrierFilter:
         """
         if not self.config.check_buildings:
             return np.ones((*directions.shape, lengths.shape[1]), dtype=bool)
-        rho = self.config.min_building_radius
-        rho_out = rho + self._clearance
-        s_lo, s_hi = self._rings[:-1], self._rings[1:]  # (G,)
-        free = np.clip(ranges, 0.0, self.uav.rangefinder_range)
-        # Available: (K, G, R) half-widths of the rays' rho-capsules at radius s_hi.
-        half = _capsule_half_width(s_hi[None, :, None], free[:, None, :], rho)
-        centre = np.broadcast_to(self._angles, half.shape)
-        if self._fan_wraps:
-            half = np.concatenate([half, half, half], axis=2)
-            centre = np.concatenate([centre - 2 * math.pi, centre, centre + 2 * math.pi], axis=2)
-        present = half >= 0.0
-        left = np.where(present, centre - half, np.inf)
-        right = np.where(present, centre + half, -np.inf)
-        # The widest interval around each direction that the rays cover, (K, S, G): sweeps in
-        # the rays' angle order from phi, right then left. Each step extends a covered stretch
-        # by an interval that touches it, so [down, up] is covered; an interval that would join
-        # only through a later one is missed, which only under-reports (safe).
-        phi = directions[:, :, None]
-        up = np.broadcast_to(phi, (*directions.shape, len(s_hi))).copy()
-        down = up.copy()
-        left, right = left[:, None], right[:, None]  # (K, 1, G, R)
-        for j in range(left.shape[3]):
-            up = np.where(left[..., j] <= up, np.maximum(up, right[..., j]), up)
-        for j in range(left.shape[3] - 1, -1, -1):
-            down = np.where(right[..., j] >= down, np.minimum(down, left[..., j]), down)
-        room = np.minimum(up - phi, phi - down)  # 0 where phi itself is not covered
-        # Needed: (K, T, G) half-widths of each segment's (rho + delta)-capsule at radius s_lo.
-        need = _capsule_half_width(s_lo[None, None, :], lengths[..., None], rho_out)
-        need = np.where((s_lo[None, None, :] < lengths[..., None] + rho_out)
-                        & (lengths[..., None] > 0.0), need, -1.0)
-        ok = (need[:, None, :, :] < 0.0) | (need[:, None, :, :] <= room[:, :, None, :])
-        return ok.all(axis=3)
+        return certificate.certified(ranges, directions, lengths, self.certificate_geometry)
+
+    @property
+    def certificate_geometry(self) -> certificate.Geometry:
+        """The rays and rings `certified` works on."""
+        return certificate.Geometry(
+            self._angles, self._rings, self.config.min_building_radius, self._clearance,
+            self.uav.rangefinder_range, self._fan_wraps)
 
     # ------------------------------------------------------------------------------------------
     # Read-outs for tests and reports
@@ -438,24 +414,6 @@ class BarrierFilter:
         ca, cb = closest_points(np.zeros_like(d1), d1, mates.position, d2)
         gap = np.hypot(*(cb - ca).transpose(2, 0, 1))
         return np.where(mates.mask, gap - self._min_gap, np.inf)
-
-
-def _capsule_half_width(s: np.ndarray, length: np.ndarray, radius: float) -> np.ndarray:
-    """Half the angle, seen from a segment's start, of the circle of radius s that lies within
-    `radius` of the segment [0, length] (its axis at angle 0): pi for s < radius, pi / 2 at
-    s = radius (the limit from above), -1 where none of it does.
-
-    The capsule's radial function falls with the angle, so this is where it equals s: on the
-    sides while sqrt(s^2 - radius^2) <= length, else on the end cap (law of cosines).
-    """
-    s, length = np.broadcast_arrays(np.asarray(s, float), np.asarray(length, float))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        side = np.arcsin(np.minimum(radius / s, 1.0))
-        cos_cap = (s * s + length * length - radius * radius) / (2.0 * s * length)
-        cap = np.arccos(np.clip(cos_cap, -1.0, 1.0))
-    on_side = s * s - radius * radius <= length * length
-    out = np.where(on_side, side, np.where((s <= length + radius) & (length > 0.0), cap, -1.0))
-    return np.where(s < radius, math.pi, out)
 
 
 def closest_points(a0: np.ndarray, d1: np.ndarray, b0: np.ndarray, d2: np.ndarray
