@@ -29,7 +29,7 @@ from flock_mj.evaluation.rollout import Recording
 from flock_mj.viz.caption import draw_caption
 from flock_mj.viz.gl import probe_backend
 from flock_mj.viz.markers import HALO_SCALE, MARKER_MIN_PX
-from flock_mj.viz.rendering import FlockRenderer, episode_caption, render_episode
+from flock_mj.viz.rendering import FlockRenderer, episode_caption, render_episode, save_frame
 
 pytestmark = pytest.mark.gl
 
@@ -59,6 +59,18 @@ def test_mp4_has_requested_frames_and_size(video: tuple[Recording, list[np.ndarr
     assert len(frames) == FRAMES
     assert all(f.shape == (H, 2 * W, 3) for f in frames)  # "both": two W x H views
     assert recording.positions.shape[0] == FRAMES
+
+
+def test_save_frame_writes_the_videos_frame(tmp_path: Path) -> None:
+    path = tmp_path / "v.mp4"
+    render_episode(_env(), GreedyController(), path, camera="top", width=W, height=H,
+                   max_steps=4, progress=False)
+    frames = _frames(path)
+    png = save_frame(path, 3, tmp_path / "f" / "frame.png")
+    np.testing.assert_array_equal(np.asarray(imageio.imread(png)), frames[3])
+    assert not np.array_equal(frames[3], frames[0])
+    with pytest.raises(ConfigError, match=r"--frame 5: the video .* has frames 0-4"):
+        save_frame(path, 5, tmp_path / "g.png")
 
 
 def test_frames_are_not_blank_and_change(video: tuple[Recording, list[np.ndarray]]) -> None:

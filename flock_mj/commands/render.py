@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from pathlib import Path
 
 from flock_mj.commands.common import (
     POLICY_NAMES,
@@ -18,6 +19,7 @@ from flock_mj.commands.common import (
     check_out_files,
     command_parser,
 )
+from flock_mj.errors import ConfigError
 from flock_mj.viz.gl import select_backend
 
 CAMERAS = ("both", "top", "follow")
@@ -47,6 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="no step / outcome / policy caption on the frames")
     parser.add_argument("--out", default="out/video.mp4", help="the MP4 to write")
     parser.add_argument("--record", default=None, help="also save the Recording (.npz) here")
+    parser.add_argument("--frame", type=int, default=None, metavar="STEP",
+                        help="also save the frame after step STEP (0: the reset) as a PNG")
+    parser.add_argument("--frame-out", default=None, metavar="PNG",
+                        help="where --frame goes (default: OUT with .png)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
@@ -56,6 +62,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     check_out_files([args.out], "--out")
     if args.record:
         check_out_files([args.record], "--record")
+    frame_out = args.frame_out or str(Path(args.out).with_suffix(".png"))
+    if args.frame is not None:
+        if args.frame < 0 or (args.max_steps is not None and args.frame > args.max_steps):
+            raise ConfigError(f"--frame {args.frame}: allowed 0 to --max-steps "
+                              f"({args.max_steps}) or to the episode's last step")
+        check_out_files([frame_out], "--frame-out")
     backend = select_backend()  # may re-execute this process with another MUJOCO_GL
 
     from flock_mj.evaluation.jobs import policy_env
@@ -70,6 +82,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         label=None if args.no_caption else args.policy)
     if args.record:
         recording.save(args.record)
+    if args.frame is not None:
+        from flock_mj.viz.rendering import save_frame
+
+        print(f"frame {args.frame}: {save_frame(args.out, args.frame, frame_out)}")
     print(f"{args.out} ({backend}): {result.steps} steps, {result.arrived}/{result.num_uavs} "
           f"arrived, {result.crashed} crashed, success={result.success}"
           + (f"; recording {args.record}" if args.record else ""))

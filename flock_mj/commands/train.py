@@ -14,7 +14,7 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
-from flock_mj.agent.config import ARCHITECTURES, TrainConfig
+from flock_mj.agent.config import ARCHITECTURES, SHIELDS, TrainConfig
 from flock_mj.agent.presets import PRESETS, merged, preset
 from flock_mj.agent.training import train, train_config
 from flock_mj.cli import add_config_flags, config_values
@@ -28,6 +28,7 @@ CHOICES: dict[str, Sequence[str]] = {
     "task.protocol": PROTOCOLS,
     "task.reward.mutual_shape": MUTUAL_SHAPES,
     "agent.architecture": ARCHITECTURES,
+    "shield": SHIELDS,
 }
 """TrainConfig fields that take one of a few values (the config checks them)."""
 

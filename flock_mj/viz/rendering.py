@@ -285,3 +285,23 @@ def render_episode(
         sink.close()
     assert recording is not None
     return result, recording
+
+
+def save_frame(video: str | Path, index: int, path: str | Path) -> Path:
+    """Writes frame `index` (0 is the reset) of an MP4 written by `render_episode` as a PNG.
+
+    Raises:
+        ConfigError: the video has no frame `index` (the message gives its frame count).
+    """
+    reader = imageio.get_reader(str(video))
+    try:
+        frames = reader.count_frames()  # type: ignore[attr-defined]  # the ffmpeg reader's
+        if not 0 <= index < frames:
+            raise ConfigError(f"--frame {index}: the video {video} has frames 0-{frames - 1}")
+        image = reader.get_data(index)
+    finally:
+        reader.close()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    imageio.imwrite(out, image)
+    return out
