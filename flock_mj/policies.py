@@ -147,10 +147,8 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
         return SafetyLayer(inner, inner.task_config.uav)
     if name in BARRIER:
         from flock_mj.agent.policy import ActorPolicy
-        from flock_mj.safety.barrier import BarrierFilter
 
-        inner = ActorPolicy.from_checkpoint(policy_file(name))
-        return BarrierFilter(inner, inner.task_config.uav)
+        return shielded(ActorPolicy.from_checkpoint(policy_file(name)))
     from flock_mj.agent.policy import ActorPolicy
 
     actor = ActorPolicy.from_checkpoint(policy_file(name))
@@ -160,8 +158,14 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
 
 
 def shielded(actor: Any) -> Policy:
-    """A learned actor inside the shield it was trained in (`TrainConfig.shield`)."""
+    """A learned actor inside the barrier filter (`TrainConfig.shield` "barrier").
+
+    The filter reads every flying flockmate within its sensing radius ("position"), which the
+    no-collision guarantee assumes (docs/safety_filter.md, assumption 3). Training's shield
+    reads the actor's k nearest slots instead, which a dense flock fills (then flockmates may
+    be missing): cheaper, and enough to teach the actor what the filter does."""
     from flock_mj.safety.barrier import BarrierFilter
 
     task = actor.task_config
-    return BarrierFilter(actor, task.uav, neighbour_radius=task.neighbour_radius)
+    return BarrierFilter(actor, task.uav, neighbour_source="position",
+                         neighbour_radius=task.neighbour_radius)

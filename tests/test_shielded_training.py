@@ -377,9 +377,11 @@ def test_a_policy_trained_in_the_shield_loads_inside_it(shielded_file: Path) -> 
     assert isinstance(policy, BarrierFilter)
     assert isinstance(policy.inner, ActorPolicy) and policy.inner.shield == "barrier"
     assert policy.neighbour_radius == RADIUS
+    # Evaluation reads every flockmate in range (the guarantee's assumption 3), not the slots.
+    assert policy.config.neighbour_source == "position" and not policy.per_uav
     actor = ActorPolicy.from_checkpoint(shielded_file)
     obs = head_on(actor.task_kwargs)
-    expected = BarrierFilter(None, actor.task_config.uav,
+    expected = BarrierFilter(None, actor.task_config.uav, neighbour_source="position",
                              neighbour_radius=RADIUS).filter(obs, actor(obs))
     got = policy(obs)
     np.testing.assert_array_equal(got, expected)
