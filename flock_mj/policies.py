@@ -19,11 +19,13 @@ POLICIES = Path(str(resources.files("flock_mj.assets") / "policies"))
 (`flock_mj.assets`; an editable install maps it to the checkout), so that a wheel installed
 anywhere finds them. A source tree merely put on sys.path has no `flock_mj.assets`: install it
 (`pip install -e .`)."""
-SHIPPED = {name: POLICIES / f"{name}.pt" for name in ("protocol1", "protocol2", "swarm")}
+SHIPPED = {name: POLICIES / f"{name}.pt"
+           for name in ("protocol1", "protocol2", "swarm", "swarm_v1")}
 """Policies trained by `scripts/train_seeds.py` and committed under assets/policies/, each the
 median of its seeds by K = 7 success: the paper's Protocol I (`--preset table2_mixed_p1`, 3-7
-UAVs) and II (`--preset table2_p2`, 3 UAVs), and the large-flock policy (`--preset swarm`,
-3-20 UAVs)."""
+UAVs) and II (`--preset table2_p2`, 3 UAVs), the large-flock policy `swarm` (`--preset
+swarm_shielded`, 3-50 UAVs, trained inside the barrier filter and returned inside it), and the
+first large-flock policy `swarm_v1` (`--preset swarm`, 3-20 UAVs, no filter)."""
 
 
 def _greedy(**kwargs: Any) -> Policy:
@@ -72,11 +74,11 @@ SCRIPTED: dict[str, Callable[..., Policy]] = {
     "orca": _orca, "classic_scaled_barrier": _barrier(_classic_scaled),
     "orca_barrier": _barrier(_orca),
 }
-SAFE = {"swarm_safe": "swarm", "protocol1_safe": "protocol1"}
+SAFE = {"swarm_v1_safe": "swarm_v1", "protocol1_safe": "protocol1"}
 """Shipped policies wrapped in the rangefinder safety layer (`baselines.safety`), by name."""
-BARRIER = {"swarm_barrier": "swarm"}
+BARRIER = {"swarm_v1_barrier": "swarm_v1"}
 """Shipped policies wrapped in the barrier filter (`safety.barrier`), by name."""
-UNSHIELDED: dict[str, str] = {}
+UNSHIELDED = {"swarm_unshielded": "swarm"}
 """Shipped policies trained inside a shield (`TrainConfig.shield`), as bare actors, by name:
 `load_policy` otherwise returns such a policy inside its shield."""
 NAMES = (*SCRIPTED, *SHIPPED, *SAFE, *BARRIER, *UNSHIELDED)

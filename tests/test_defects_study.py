@@ -61,7 +61,7 @@ def test_a_cell_is_reused_only_for_the_spec_it_holds(tmp_path):
 
 def test_cell_names_keep_plain_specs_and_hash_the_rest():
     # The shipped study's cells (docs/results/study/cells) keep their names.
-    for spec in ("protocol1", "swarm_safe", "classic_scaled", "greedy", "random"):
+    for spec in ("protocol1", "swarm_v1_safe", "classic_scaled", "greedy", "random"):
         assert cell_name(spec) == spec
     names = {cell_name(s) for s in ("d/a/p.pt", "d/a_p.pt", "d_a_p_pt", "d.a.p.pt", "D/a/p.pt")}
     assert len(names) == 5

@@ -27,7 +27,7 @@ def _same(a, b) -> None:
 @pytest.mark.parametrize(("name", "task", "num_envs"), [
     ("protocol1", {"num_uavs": 5}, 3), ("greedy", {"num_uavs": 3}, 4),
     ("random", {"num_uavs": 3}, 2), ("classic", {"num_uavs": 4}, 3),
-    ("swarm_safe", {"num_uavs": 6}, 3)])
+    ("swarm_v1_safe", {"num_uavs": 6}, 3)])
 def test_batched_results_equal_single_environment_runs(name, task, num_envs) -> None:
     loaded = flock_mj.load_policy(name)
     task = {**loaded.task_kwargs, **task}

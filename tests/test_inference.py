@@ -29,7 +29,7 @@ def _inputs(policy: ActorPolicy, rows: int, seed: int) -> np.ndarray:
     return np.concatenate(out)[:rows]
 
 
-@pytest.mark.parametrize("name", ["protocol1", "swarm"])
+@pytest.mark.parametrize("name", ["protocol1", "swarm_unshielded", "swarm_v1"])
 def test_each_rows_action_is_independent_of_the_batch(name):
     policy = flock_mj.load_policy(name)
     x = _inputs(policy, 37, seed=5)
@@ -71,7 +71,8 @@ def test_dense_layer_sums_left_to_right():
     np.testing.assert_array_equal(inference.mlp((layer,), x), expected)
 
 
-@pytest.mark.parametrize("name", ["protocol1", "protocol2", "swarm", "swarm_safe"])
+@pytest.mark.parametrize("name", ["protocol1", "protocol2", "swarm", "swarm_v1", "swarm_v1_safe",
+                                  "swarm_v1_barrier"])
 def test_learned_policies_pickle(name):
     policy = flock_mj.load_policy(name)
     env = flock_mj.load("navigate", {**policy.task_kwargs, "num_uavs": 4, "random": 2})

@@ -67,7 +67,7 @@ def test_turns_away_from_a_close_flockmate() -> None:
 def test_batches_and_keeps_state_like_the_policy_it_wraps() -> None:
     """It reads each UAV's own rows only, so it is per-UAV exactly when the wrapped policy is,
     and stateful exactly when that one is; it flies in the wrapped policy's task."""
-    swarm = flock_mj.load_policy("swarm_safe")
+    swarm = flock_mj.load_policy("swarm_v1_safe")
     assert swarm.per_uav and not swarm.stateful
     assert swarm.task_kwargs == swarm.policy.task_kwargs
     around_random = SafetyLayer(flock_mj.load_policy("random"), UAV)

@@ -1,10 +1,10 @@
 """An optional safety layer around any policy: rangefinder repulsion from buildings.
 
-It is a separately named wrapper (`load_policy("swarm_safe")`), reported beside the bare policy,
-so that the learned result stays the learned result. It reads only each UAV's own rows of the
-observation (its rangefinders and neighbour slots), so it works for any flock size and batches
-like the policy it wraps: per UAV if that one is, flock by flock otherwise; it keeps no state
-of its own, so it is stateful exactly when the wrapped policy is.
+It is a separately named wrapper (`load_policy("swarm_v1_safe")`), reported beside the bare
+policy, so that the learned result stays the learned result. It reads only each UAV's own rows
+of the observation (its rangefinders and neighbour slots), so it works for any flock size and
+batches like the policy it wraps: per UAV if that one is, flock by flock otherwise; it keeps no
+state of its own, so it is stateful exactly when the wrapped policy is.
 """
 
 from __future__ import annotations

@@ -133,7 +133,8 @@ TASK_NAMES = ("navigate", "navigate_open")
 MuJoCo loads (they choose the GL backend first); tests/test_commands.py checks the two agree."""
 POLICY_NAMES = ("greedy", "random", "classic", "classic_scaled", "orca",
                 "classic_scaled_barrier", "orca_barrier", "protocol1", "protocol2", "swarm",
-                "swarm_safe", "protocol1_safe", "swarm_barrier")
+                "swarm_v1", "swarm_v1_safe", "protocol1_safe", "swarm_v1_barrier",
+                "swarm_unshielded")
 """`flock_mj.policies.NAMES`, spelled out for the same reason; checked the same way."""
 PROTOCOL_NAMES = ("I", "II")
 """`flock_mj.env.task.PROTOCOLS`, likewise."""

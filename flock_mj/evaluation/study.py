@@ -22,8 +22,9 @@ from flock_mj.policies import fingerprint
 if TYPE_CHECKING:
     from flock_mj.agent.config import TrainConfig
 
-CONTROLLERS = ("protocol1", "protocol2", "swarm", "swarm_safe", "classic", "classic_scaled",
-               "orca", "classic_scaled_barrier", "greedy", "random")
+CONTROLLERS = ("protocol1", "protocol2", "swarm", "swarm_unshielded", "swarm_v1", "swarm_v1_safe",
+               "swarm_v1_barrier", "classic", "classic_scaled", "orca", "classic_scaled_barrier",
+               "greedy", "random")
 SIZES = (3, 5, 7, 10, 20, 50)
 
 
