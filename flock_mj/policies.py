@@ -9,10 +9,13 @@ import hashlib
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flock_mj.errors import CheckpointError, ConfigError
 from flock_mj.policy_api import Policy
+
+if TYPE_CHECKING:
+    from flock_mj.agent.policy import ActorPolicy
 
 POLICIES = Path(str(resources.files("flock_mj.assets") / "policies"))
 """The shipped policies' folder: the repository's assets/policies/, installed as package data
@@ -112,7 +115,7 @@ def fingerprint(spec: str | Path) -> str:
     from flock_mj.agent.policy import INFERENCE
 
     digest = hashlib.sha256(policy_file(name).read_bytes()).hexdigest()[:16]
-    wrapper = ("-safe" if name in SAFE else "-barrier" if name in BARRIER
+    wrapper = ("-safe" if name in SAFE else "-barrier-position" if name in BARRIER
                else "-unshielded" if name in UNSHIELDED else "")
     return f"{digest}-{INFERENCE}{wrapper}"
 
@@ -159,7 +162,7 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
     return shielded(actor)
 
 
-def shielded(actor: Any) -> Policy:
+def shielded(actor: ActorPolicy) -> Policy:
     """A learned actor inside the barrier filter (`TrainConfig.shield` "barrier").
 
     The filter reads every flying flockmate within its sensing radius ("position"), which the

@@ -20,8 +20,9 @@ def _cases(geometry: certificate.Geometry, k: int, seed: int
     rng = np.random.default_rng(seed)
     rays = len(geometry.angles)
     ranges = rng.uniform(0.0, 1.3 * geometry.max_range, (k, rays))
-    ranges[rng.random((k, rays)) < 0.4] = -1.0  # no hit: the env reports -1
-    ranges[rng.random((k, rays)) < 0.1] = rng.uniform(0.0, 15.0)  # a wall close by
+    ranges[rng.random((k, rays)) < 0.1] = -1.0  # below 0: clipped to a wall at 0 m
+    close = rng.random((k, rays)) < 0.1
+    ranges[close] = rng.uniform(0.0, 15.0, int(close.sum()))  # walls close by
     spread = float(np.ptp(geometry.angles)) / 2 + 0.3
     directions = rng.uniform(-spread, spread, (k, 9))
     directions[:, :3] = rng.choice(geometry.angles, (k, 3))  # along a ray, as candidates often are

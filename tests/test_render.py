@@ -69,7 +69,7 @@ def test_save_frame_writes_the_videos_frame(tmp_path: Path) -> None:
     png = save_frame(path, 3, tmp_path / "f" / "frame.png")
     np.testing.assert_array_equal(np.asarray(imageio.imread(png)), frames[3])
     assert not np.array_equal(frames[3], frames[0])
-    with pytest.raises(ConfigError, match=r"--frame 5: the video .* has frames 0-4"):
+    with pytest.raises(ConfigError, match=r"frame 5: the video .* has frames 0-4"):
         save_frame(path, 5, tmp_path / "g.png")
 
 

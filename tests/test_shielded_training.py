@@ -454,3 +454,31 @@ def test_a_filter_without_an_inner_policy_filters_but_cannot_be_called() -> None
     np.testing.assert_array_equal(alone.filter(obs, brake), brake)
     assert not alone.last_modified.any()
     assert to_dict(alone.config) == to_dict(BarrierConfig())
+
+
+def test_a_log_from_before_a_new_field_survives_two_resumes(tmp_path: Path) -> None:
+    from flock_mj.agent import rundir
+
+    path = tmp_path / "log.csv"
+    path.write_text("episode,return\n1,5.0\n2,6.0\n")  # written before "shielded" existed
+    for _ in range(2):
+        log = rundir.CsvLog(path, ["episode", "shielded", "return"], 2)
+        log.close()
+    rows = rundir.read_log(path, 2)
+    assert [r["return"] for r in rows] == ["5.0", "6.0"]
+    assert [r["shielded"] for r in rows] == ["nan", "nan"]
+
+
+def test_the_attention_heads_check_leaves_other_architectures_alone() -> None:
+    assert DDPGConfig(architecture="deepsets", embed_size=6).embed_size == 6
+    assert DDPGConfig(embed_size=2).architecture == "mlp"
+    with pytest.raises(ConfigError, match="attention_heads = 4 does not divide embed_size = 6"):
+        DDPGConfig(architecture="attention", embed_size=6)
+
+
+def test_onnx_export_refuses_a_policy_that_flies_in_a_shield(shielded_file: Path) -> None:
+    pytest.importorskip("onnx", reason="the ONNX export needs the extra: flock_mj[onnx]")
+    from flock_mj.adapters.onnx import WeightsPolicy, physical_actor
+
+    with pytest.raises(ConfigError, match="training shield 'barrier'; allowed: shield 'none'"):
+        physical_actor(WeightsPolicy.load(shielded_file))

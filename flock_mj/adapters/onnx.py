@@ -96,6 +96,9 @@ def physical_actor(policy: WeightsPolicy, precision: str = "float64") -> Physica
     """
     if precision not in PRECISIONS:
         raise ConfigError(f"precision = {precision!r}; allowed: {list(PRECISIONS)}")
+    if policy.shield != "none":
+        raise ConfigError(f"ONNX export writes the bare actor, but this policy flies inside its "
+                          f"training shield {policy.shield!r}; allowed: shield 'none'")
     if policy.agent_config.architecture != "mlp":
         raise ConfigError(f"ONNX export supports architecture 'mlp' (the paper's actor); this "
                           f"policy's is {policy.agent_config.architecture!r}")

@@ -93,16 +93,21 @@ class DDPGConfig:
         check_range(name, "adam_eps", self.adam_eps, 0.0, low_open=True)
         check_choice(name, "architecture", self.architecture, ARCHITECTURES)
         check_int(name, "embed_size", self.embed_size, 1)
-        check_int(name, "attention_heads", self.attention_heads, 1, self.embed_size)
-        if self.embed_size % self.attention_heads:
-            raise ConfigError(f"DDPGConfig.attention_heads = {self.attention_heads} does not "
-                              f"divide embed_size = {self.embed_size}; allowed: its divisors")
+        if self.architecture == "attention":
+            self._check_heads()
         check_range(name, "smoothness", self.smoothness, 0.0)
         if self.smoothness > 0 and self.architecture == "mlp":
             raise ConfigError(f"smoothness = {self.smoothness} needs architecture 'deepsets' or "
-                              "'attention' "
-                              "(the paper's hand-written MLP update has no smoothness term); "
+                              "'attention' (the paper's hand-written MLP update has no "
+                              "smoothness term); "
                               "allowed: smoothness 0 with 'mlp'")
+
+    def _check_heads(self) -> None:
+        """The attention encoder splits embed_size into attention_heads equal heads."""
+        check_int("DDPGConfig", "attention_heads", self.attention_heads, 1, self.embed_size)
+        if self.embed_size % self.attention_heads:
+            raise ConfigError(f"DDPGConfig.attention_heads = {self.attention_heads} does not "
+                              f"divide embed_size = {self.embed_size}; allowed: its divisors")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -23,7 +23,7 @@ INFERENCE = "float64-rowwise"
 
 class ActorPolicy:
     """policy(observation) -> (K, 2) action, for any K: the paper's MLP on observation["state"],
-    or the deep-sets actor on the state and the k-nearest neighbourhood.
+    or the deep-sets or attention actor on the state and the k-nearest neighbourhood.
 
     The float32 observation goes through the trained float32 weights in float64 arithmetic, as the
     exported ONNX graph computes it: the two agree to float32 rounding of the action, whatever
@@ -136,7 +136,7 @@ class SetForward:
         return inference.mlp(self.head, np.concatenate([x[:, :s], pooled], axis=1))
 
 
-class AttentionForward(SetForward):
+class AttentionForward:
     """`swarm.SwarmActor` with the attention encoder in row-invariant float64; picklable."""
 
     def __init__(self, flat: np.ndarray, state_size: int, num_neighbours: int,
@@ -173,7 +173,7 @@ def _dense_layers(seq: torch.nn.Sequential, codes: tuple[int, ...]) -> tuple[inf
 
 
 def _actor_forward(flat: np.ndarray, agent: DDPGConfig, task: TaskConfig
-                   ) -> MlpForward | SetForward:
+                   ) -> MlpForward | SetForward | AttentionForward:
     if agent.architecture == "attention":
         return AttentionForward(flat, task.state_size, task.num_neighbours, agent)
     if agent.architecture == "deepsets":

@@ -169,11 +169,12 @@ class CsvLog:
         self.path = path
         self.rows: list[dict[str, Any]] = list(read_log(path, upto))
         with atomic_file(path, "w", newline="") as f:
-            out = csv.DictWriter(f, fieldnames=list(fields))
+            # A log from before a field was added gets "nan" in it, a number read_log keeps.
+            out = csv.DictWriter(f, fieldnames=list(fields), restval="nan")
             out.writeheader()
             out.writerows(self.rows)
         self._file = path.open("a", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=list(fields))
+        self._writer = csv.DictWriter(self._file, fieldnames=list(fields), restval="nan")
 
     def write(self, row: Mapping[str, Any]) -> None:
         self.rows.append(dict(row))

@@ -4,7 +4,8 @@ over each UAV's own state and its k nearest neighbours, trained by the same Floc
 Input layout of one UAV (`agent_input`): the paper's state (S), then k neighbour slots of
 `kernels.NEIGHBOUR_FEATURES` (5 each), then the k slot masks. Each filled slot goes through
 one shared encoder; the masked mean of the encodings (Zaheer et al. 2017; as in Hüttenrauch et
-al. 2019) joins the own state, so neither the order nor the number of neighbours matters.
+al. 2019), or attention from the own state over them (`AttentionEncoder`), joins the own state,
+so neither the order nor the number of neighbours matters.
 torch.nn with autograd: the flat hand-written networks of `networks.py` serve the paper's MLP.
 """
 

@@ -43,7 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     import numpy as np
 
-    from flock_mj.policies import load_policy, policy_file
+    from flock_mj.agent.policy import ActorPolicy
+    from flock_mj.policies import policy_file
 
     onnx = _onnx()
     args = build_parser().parse_args(argv)
@@ -51,7 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     check_out_files([args.out])
     out = onnx.export(source, args.out, args.precision)
     states = np.random.default_rng(0).uniform(-1.0, 1.0, (4096, 17)).astype(np.float32)
-    torch_actions = load_policy(str(source))({"state": states})
+    torch_actions = ActorPolicy.from_checkpoint(source)({"state": states})
     error = np.abs(onnx.OnnxPolicy(out)({"state": states}) - torch_actions).max()
     print(f"written: {out} ({out.stat().st_size / 1024:.0f} kB, {args.precision})\n"
           f"over 4096 random states: max |onnx - torch policy| = {error:.2e}")

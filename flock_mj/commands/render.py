@@ -65,8 +65,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     frame_out = args.frame_out or str(Path(args.out).with_suffix(".png"))
     if args.frame is not None:
         if args.frame < 0 or (args.max_steps is not None and args.frame > args.max_steps):
-            raise ConfigError(f"--frame {args.frame}: allowed 0 to --max-steps "
-                              f"({args.max_steps}) or to the episode's last step")
+            limit = f"0 to --max-steps ({args.max_steps})" if args.max_steps is not None \
+                else ">= 0 (at most the episode's last step)"
+            raise ConfigError(f"--frame {args.frame}: allowed {limit}")
         check_out_files([frame_out], "--frame-out")
     backend = select_backend()  # may re-execute this process with another MUJOCO_GL
 

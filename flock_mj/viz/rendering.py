@@ -288,16 +288,17 @@ def render_episode(
 
 
 def save_frame(video: str | Path, index: int, path: str | Path) -> Path:
-    """Writes frame `index` (0 is the reset) of an MP4 written by `render_episode` as a PNG.
+    """Writes frame `index` (0 is the reset) of an MP4 written by `render_episode` as a PNG,
+    decoded from the video (so with its H.264 compression).
 
     Raises:
-        ConfigError: the video has no frame `index` (the message gives its frame count).
+        ConfigError: the video has no frame `index` (the message gives its frame range).
     """
     reader = imageio.get_reader(str(video))
     try:
         frames = reader.count_frames()  # type: ignore[attr-defined]  # the ffmpeg reader's
         if not 0 <= index < frames:
-            raise ConfigError(f"--frame {index}: the video {video} has frames 0-{frames - 1}")
+            raise ConfigError(f"frame {index}: the video {video} has frames 0-{frames - 1}")
         image = reader.get_data(index)
     finally:
         reader.close()
