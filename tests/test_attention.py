@@ -10,7 +10,7 @@ import torch
 import flock_mj
 from flock_mj.agent import swarm
 from flock_mj.agent.config import DDPGConfig, TrainConfig
-from flock_mj.agent.policy import ActorPolicy, AttentionForward
+from flock_mj.agent.policy import ActorPolicy
 from flock_mj.agent.training import train, train_config
 from flock_mj.env.task import TaskConfig
 from flock_mj.errors import ConfigError
@@ -108,7 +108,7 @@ def test_short_training_run_exports_a_loadable_attention_policy(tmp_path) -> Non
     assert trainer.updates > 0
     policy = flock_mj.load_policy(tmp_path / "r" / "policy.pt")
     assert isinstance(policy, ActorPolicy)
-    assert isinstance(policy._forward, AttentionForward)
+    assert policy.agent_config.architecture == "attention"
     env = flock_mj.load("navigate", {**policy.task_kwargs, "num_uavs": 4, "random": 1})
     obs = env.reset().observation
     expected = trainer.agent.act(swarm.agent_input(dict(obs), 3))  # float32 torch

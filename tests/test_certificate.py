@@ -53,6 +53,6 @@ def test_half_width_matches_the_vectorised_capsule() -> None:
     s = np.concatenate([rng.uniform(0.0, 80.0, 2000), [0.0, 5.0, 10.0, 10.5]])
     length = np.concatenate([rng.uniform(0.0, 60.0, 2000), [3.0, 0.0, 20.0, 0.0]])
     want = certificate.capsule_half_width(s, length, 10.5)
-    got = np.array([certificate._half_width(a, b, 10.5) for a, b in zip(s, length, strict=True)])
+    got = np.array([certificate.half_width(a, b, 10.5) for a, b in zip(s, length, strict=True)])
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-13)
     assert (want == -1.0).any() and (want == math.pi).any()

@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+import dm_env
 import numpy as np
 import pytest
 import torch
@@ -96,7 +97,8 @@ class Recorder:
             pos = env.physics.uav_positions()
             heading = ts.observation["heading"].copy()
             pos[1], heading[1] = env.physics.target_position() - (35.0, 0.0), 0.0
-            return ts._replace(observation=teleport(env, pos, heading, ts.observation["speed"]))
+            obs = teleport(env, pos, heading, ts.observation["speed"])
+            return dm_env.TimeStep(ts.step_type, ts.reward, ts.discount, obs)
         return near_target
 
     def _observed(self, method: Callable[..., Any], record_action: bool = False

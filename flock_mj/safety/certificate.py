@@ -55,8 +55,8 @@ def certified(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
 
 
 @numba.njit(cache=True, nogil=True)
-def _half_width(s: float, length: float, radius: float) -> float:
-    """`capsule_half_width` for one circle and segment."""
+def half_width(s: float, length: float, radius: float) -> float:
+    """`capsule_half_width` for one circle and segment (compiled)."""
     if s < radius:
         return math.pi
     if s * s - radius * radius <= length * length:
@@ -89,7 +89,7 @@ def _certified(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
             s_hi = rings[g + 1]
             for r in range(n_rays):
                 free = min(max(ranges[k, r], 0.0), max_range)
-                half = _half_width(s_hi, free, rho)
+                half = half_width(s_hi, free, rho)
                 for c in range(copies):
                     j = c * n_rays + r
                     centre = angles[r] + (c - 1) * 2.0 * math.pi if fan_wraps else angles[r]
@@ -105,7 +105,7 @@ def _certified(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
             for g in range(n_rings):
                 s_lo = rings[g]
                 if s_lo < length + rho_out and length > 0.0:
-                    need[t, g] = _half_width(s_lo, length, rho_out)
+                    need[t, g] = half_width(s_lo, length, rho_out)
                 else:
                     need[t, g] = -1.0
         for d in range(n_dir):
