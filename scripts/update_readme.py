@@ -31,6 +31,7 @@ SECTIONS: dict[str, tuple[str, ...]] = {
 """Section -> the tables it shows; several tables are merged under the first one's header."""
 VERBATIM: dict[str, str] = {
     "swarm-seeds": "docs/results/swarm_seeds.md",
+    "swarm-v1-seeds": "docs/results/swarm_v1_seeds.md",
     "seeds-p1": "docs/results/seeds_p1_mixed.md",
     "seeds-p2": "docs/results/seeds_p2.md",
     "seeds-p1-k3": "docs/results/seeds_p1_k3.md",
