@@ -23,6 +23,8 @@ SECTIONS: dict[str, tuple[str, ...]] = {
                         "docs/results/table2_paper_faithful.md"),
     "p1-retrain": ("docs/results/p1_retrain.md",),
     "study": ("docs/results/study/study.md",),
+    "study-large": ("docs/results/study_large/study.md", "docs/results/study_k200/study.md",
+                    "docs/results/study_k200_ref/study.md"),
     "swarm-ablation": ("docs/results/swarm_ablation_a.md", "docs/results/swarm_ablation_b.md"),
     "barrier-quick": ("docs/results/barrier_quick.md",),
     "ppo-curves": ("docs/results/ppo_curves.md",),
