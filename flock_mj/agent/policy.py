@@ -122,8 +122,7 @@ class SetForward:
 
     def __init__(self, flat: np.ndarray, state_size: int, num_neighbours: int,
                  agent: DDPGConfig):
-        net = swarm.SwarmActor(state_size, num_neighbours, agent).to(torch.float64)
-        torch.nn.utils.vector_to_parameters(torch.from_numpy(flat), net.parameters())
+        net = _float64_actor(flat, state_size, num_neighbours, agent)
         self.state_size, self.k = state_size, num_neighbours
         self.phi = _dense_layers(net.encoder.phi, (inference.RELU, inference.RELU))
         self.head = _dense_layers(net.head, (inference.RELU, inference.RELU, inference.TANH))
@@ -141,8 +140,7 @@ class AttentionForward:
 
     def __init__(self, flat: np.ndarray, state_size: int, num_neighbours: int,
                  agent: DDPGConfig):
-        net = swarm.SwarmActor(state_size, num_neighbours, agent).to(torch.float64)
-        torch.nn.utils.vector_to_parameters(torch.from_numpy(flat), net.parameters())
+        net = _float64_actor(flat, state_size, num_neighbours, agent)
         enc = net.encoder
         assert isinstance(enc, swarm.AttentionEncoder)
         self.state_size, self.k, self.heads = state_size, num_neighbours, enc.heads
@@ -161,6 +159,14 @@ class AttentionForward:
         values = inference.mlp((self.value,), enc).reshape(n, k, -1)
         pooled = inference.attention(q, keys, values, x[:, s + k * f:], self.heads)
         return inference.mlp(self.head, np.concatenate([x[:, :s], pooled], axis=1))
+
+
+def _float64_actor(flat: np.ndarray, state_size: int, num_neighbours: int, agent: DDPGConfig
+                   ) -> swarm.SwarmActor:
+    """`swarm.SwarmActor` of `agent`'s architecture in float64 holding the flat parameters."""
+    net = swarm.SwarmActor(state_size, num_neighbours, agent).to(torch.float64)
+    torch.nn.utils.vector_to_parameters(torch.from_numpy(flat), net.parameters())
+    return net
 
 
 def _dense_layers(seq: torch.nn.Sequential, codes: tuple[int, ...]) -> tuple[inference.Dense, ...]:

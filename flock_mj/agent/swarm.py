@@ -38,21 +38,32 @@ def input_size(state_size: int, num_neighbours: int) -> int:
     return state_size + num_neighbours * (NEIGHBOUR_SIZE + 1)
 
 
+def slot_encoder(embed: int) -> nn.Sequential:
+    """phi: one neighbour slot's 5 features -> an `embed`-wide encoding (5-E-E, ReLU)."""
+    return nn.Sequential(nn.Linear(NEIGHBOUR_SIZE, embed), nn.ReLU(), nn.Linear(embed, embed),
+                         nn.ReLU())
+
+
+def split_input(x: torch.Tensor, state_size: int, num_neighbours: int
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(N, S + 6k) agent inputs -> own state (N, S), slots (N, k, 5), slot masks (N, k)."""
+    s, k = state_size, num_neighbours
+    slots = x[:, s:s + k * NEIGHBOUR_SIZE].reshape(-1, k, NEIGHBOUR_SIZE)
+    return x[:, :s], slots, x[:, s + k * NEIGHBOUR_SIZE:]
+
+
 class SetEncoder(nn.Module):
     """(N, S + 6k) inputs -> (N, S + E): own state joined with the masked mean embedding."""
 
     def __init__(self, state_size: int, num_neighbours: int, embed: int):
         super().__init__()
         self.state_size, self.k = state_size, num_neighbours
-        self.phi = nn.Sequential(nn.Linear(NEIGHBOUR_SIZE, embed), nn.ReLU(),
-                                 nn.Linear(embed, embed), nn.ReLU())
+        self.phi = slot_encoder(embed)
         self.out_size = state_size + embed
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        s, k = self.state_size, self.k
-        own = x[:, :s]
-        slots = x[:, s:s + k * NEIGHBOUR_SIZE].reshape(-1, k, NEIGHBOUR_SIZE)
-        mask = x[:, s + k * NEIGHBOUR_SIZE:].unsqueeze(-1)
+        own, slots, mask = split_input(x, self.state_size, self.k)
+        mask = mask.unsqueeze(-1)
         pooled = (self.phi(slots) * mask).sum(1) / mask.sum(1).clamp(min=1.0)
         return torch.cat([own, pooled], dim=1)
 
@@ -70,18 +81,15 @@ class AttentionEncoder(nn.Module):
     def __init__(self, state_size: int, num_neighbours: int, embed: int, heads: int):
         super().__init__()
         self.state_size, self.k, self.heads = state_size, num_neighbours, heads
-        self.phi = nn.Sequential(nn.Linear(NEIGHBOUR_SIZE, embed), nn.ReLU(),
-                                 nn.Linear(embed, embed), nn.ReLU())
+        self.phi = slot_encoder(embed)
         self.query = nn.Linear(state_size, embed)
         self.key = nn.Linear(embed, embed)
         self.value = nn.Linear(embed, embed)
         self.out_size = state_size + embed
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        s, k, h = self.state_size, self.k, self.heads
-        own = x[:, :s]
-        slots = x[:, s:s + k * NEIGHBOUR_SIZE].reshape(-1, k, NEIGHBOUR_SIZE)
-        mask = x[:, s + k * NEIGHBOUR_SIZE:]  # (N, k)
+        k, h = self.k, self.heads
+        own, slots, mask = split_input(x, self.state_size, k)
         n = x.shape[0]
         enc = self.phi(slots)
         q = self.query(own).reshape(n, 1, h, -1)

@@ -255,9 +255,10 @@ def _with_defaults(saved: dict[str, Any], path: Path) -> dict[str, Any]:
 
 
 def shield(kind: str, task: TaskConfig) -> BarrierFilter | None:
-    """The training shield `kind` (`TrainConfig.shield`) for `task`, reading the same
-    neighbour slots as the actor (None for "none"); `load_policy` wraps an exported actor
-    trained with it in the same filter."""
+    """The training shield `kind` (`TrainConfig.shield`) for `task` (None for "none"): the
+    barrier filter on the actor's own neighbour slots, whose radius also caps the speed (9.35
+    m/s at 100 m). `load_policy` flies an actor trained with it inside the filter that reads
+    every flockmate in range instead (`policies.shielded`)."""
     if kind == "none":
         return None
     return BarrierFilter(None, task.uav, neighbour_radius=task.neighbour_radius)
