@@ -84,6 +84,9 @@ BARRIER = {"swarm_v1_barrier": "swarm_v1"}
 UNSHIELDED = {"swarm_unshielded": "swarm"}
 """Shipped policies trained inside a shield (`TrainConfig.shield`), as bare actors, by name:
 `load_policy` otherwise returns such a policy inside its shield."""
+UNSHIELDED_PREFIX = "unshielded:"
+"""`"unshielded:" + path`: the bare actor of any policy file trained inside a shield (what
+`swarm_unshielded` is for the shipped `swarm`), e.g. for an ablation's own runs."""
 NAMES = (*SCRIPTED, *SHIPPED, *SAFE, *BARRIER, *UNSHIELDED)
 
 
@@ -94,6 +97,7 @@ def policy_file(name: str) -> Path:
     Raises:
         CheckpointError: no such file.
     """
+    name = name.removeprefix(UNSHIELDED_PREFIX)
     wrapped = SAFE.get(name) or BARRIER.get(name) or UNSHIELDED.get(name)
     path = SHIPPED[wrapped] if wrapped else SHIPPED.get(name, Path(name))
     if not path.is_file():
@@ -116,7 +120,7 @@ def fingerprint(spec: str | Path) -> str:
 
     digest = hashlib.sha256(policy_file(name).read_bytes()).hexdigest()[:16]
     wrapper = ("-safe" if name in SAFE else "-barrier-position" if name in BARRIER
-               else "-unshielded" if name in UNSHIELDED else "")
+               else "-unshielded" if _unshielded(name) else "")
     return f"{digest}-{INFERENCE}{wrapper}"
 
 
@@ -125,7 +129,8 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
 
     Args:
         spec: a scripted controller ("greedy", "random", "classic"), a shipped policy
-            ("protocol1", "protocol2"), or the path of a checkpoint written by training.
+            ("protocol1", "protocol2"), or the path of a checkpoint written by training
+            (`UNSHIELDED_PREFIX` + path: a shielded run's actor without its shield).
         **kwargs: passed to a scripted controller's constructor (e.g. `seed` for "random").
 
     Raises:
@@ -157,9 +162,13 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
     from flock_mj.agent.policy import ActorPolicy
 
     actor = ActorPolicy.from_checkpoint(policy_file(name))
-    if name in UNSHIELDED or actor.shield == "none":
+    if _unshielded(name) or actor.shield == "none":
         return actor
     return shielded(actor)
+
+
+def _unshielded(name: str) -> bool:
+    return name in UNSHIELDED or name.startswith(UNSHIELDED_PREFIX)
 
 
 def shielded(actor: ActorPolicy) -> Policy:

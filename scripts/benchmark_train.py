@@ -7,7 +7,10 @@
   1e-2): flock_mj's `FlatAdam`, `torch.optim.Adam(fused=True)` and `(foreach=True)` (the
   hand-written Adam that FlatAdam replaced is gone; its last timings are in `agent/adam.py`);
 - step: the training step and its parts at K = 3 (environment, noisy inference, storing,
-  sampling, update).
+  sampling, update);
+- swarm: ms per update of the large-flock learner (`--preset swarm_shielded`'s networks, deep
+  sets and attention): `SwarmDDPG.update` against the update as first written
+  (`agent.reference.eager_swarm_update`, per-network calls and torch's foreach Adam).
 
 SB3 is a benchmark-only extra: `pip install -e .[sb3]`. Example:
     python scripts/benchmark_train.py --only update adam --rounds 9
@@ -16,6 +19,7 @@ SB3 is a benchmark-only extra: `pip install -e .[sb3]`. Example:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 import time
 from collections.abc import Callable
@@ -24,14 +28,15 @@ import numpy as np
 import torch
 from benchmarks import interleaved
 
+from flock_mj.agent import presets, swarm
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG
-from flock_mj.agent.reference import PlainDDPG
+from flock_mj.agent.reference import PlainDDPG, eager_swarm_update
 from flock_mj.agent.replay import ReplayBuffer
 from flock_mj.agent.training import Trainer, train_config
 
-SECTIONS = ("update", "adam", "step")
+SECTIONS = ("update", "adam", "step", "swarm")
 
 
 def filled_replay(cfg: DDPGConfig, seed: int = 0) -> ReplayBuffer:
@@ -145,6 +150,46 @@ def bench_step(args: argparse.Namespace) -> None:
           f"Protocol I run) take {188_593 * step_s / 60:.1f} min at this rate")
 
 
+def bench_swarm(args: argparse.Namespace) -> None:
+    base = train_config(presets.preset("swarm_shielded")).agent
+    state, slots = 17, 6
+    width = swarm.input_size(state, slots)
+    rng = np.random.default_rng(3)
+    n = 20_000
+    x = rng.uniform(-1, 1, (n, width)).astype(np.float32)
+    x[:, state + slots * swarm.NEIGHBOUR_SIZE:] = rng.random((n, slots)) < 0.6
+    replay = ReplayBuffer(n, width, 2)
+    replay.add(x, rng.uniform(-1, 1, (n, 2)).astype(np.float32), rng.normal(0, 5, n),
+               np.roll(x, 1, axis=0), rng.random(n) < 0.01)
+    print(f"\nLarge-flock update (swarm_shielded networks, smoothness {base.smoothness}), batch "
+          f"{args.batch}, {args.threads} thread(s), median of {args.rounds} interleaved rounds "
+          f"x {args.calls} updates (sampling included)")
+    for architecture in ("deepsets", "attention"):
+        cfg = dataclasses.replace(base, architecture=architecture, batch_size=args.batch)
+        ours = swarm.SwarmDDPG(cfg, state, slots, seed=0)
+        eager = swarm.SwarmDDPG(cfg, state, slots, seed=0)
+        for name in ("actor", "critic"):  # the update as first written used foreach Adam
+            net = getattr(eager, f"{name}_net")
+            lr = cfg.actor_lr if name == "actor" else cfg.critic_lr
+            decay = 0.0 if name == "actor" else cfg.critic_weight_decay
+            setattr(eager, f"{name}_opt", torch.optim.Adam(
+                net.parameters(), lr, betas=cfg.adam_betas, eps=cfg.adam_eps,
+                weight_decay=decay, foreach=True))
+        fns: dict[str, Callable[[], object]] = {
+            "SwarmDDPG.update": lambda a=ours: a.update(replay.sample(args.batch, rng)),
+            "eager_swarm_update": lambda a=eager: eager_swarm_update(
+                a, replay.sample(args.batch, rng)),
+        }
+        for fn in fns.values():
+            for _ in range(20):
+                fn()
+        times = interleaved(fns, args.calls, args.rounds)
+        ours_s = times["SwarmDDPG.update"]
+        for name, t in times.items():
+            print(f"  {architecture:9s} {name:22s} {t * 1e3:7.3f} ms/update  "
+                  f"({t / ours_s:4.2f}x SwarmDDPG.update)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -158,7 +203,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.set_flush_denormal(True)
     for section in args.only:
-        {"update": bench_update, "adam": bench_adam, "step": bench_step}[section](args)
+        {"update": bench_update, "adam": bench_adam, "step": bench_step,
+         "swarm": bench_swarm}[section](args)
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from flock_mj.agent import checkpoint
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.policy import ActorPolicy
 from flock_mj.agent.presets import merged, preset
+from flock_mj.agent.reference import eager_swarm_update
 from flock_mj.agent.replay import Batch
 from flock_mj.agent.swarm import SwarmDDPG, agent_input, input_size
 from flock_mj.agent.training import Trainer, shield, train, train_config
@@ -262,38 +263,44 @@ def _grads(net: torch.nn.Module) -> list[torch.Tensor]:
     return [g for g in grads if g is not None]
 
 
-def _old_update(agent: SwarmDDPG, batch: Batch) -> None:
-    """`SwarmDDPG.update` as it was before the smoothness term (c94012e), written out."""
-    s, a, r, s2, not_done = batch
-    r, not_done = r.reshape(-1), not_done.reshape(-1)
-    with torch.no_grad():
-        y = r + agent.config.gamma * not_done * agent.critic_target(s2, agent.actor_target(s2))
-    critic_loss = (agent.critic_net(s, a) - y).square().mean()
-    agent.critic_opt.zero_grad(set_to_none=True)
-    critic_loss.backward()
-    actor_loss = -agent.critic_net(s, agent.actor_net(s)).mean()
-    agent.actor_opt.zero_grad(set_to_none=True)
-    actor_loss.backward(inputs=list(agent.actor_net.parameters()))
-    agent.critic_opt.step()
-    agent.actor_opt.step()
-    with torch.no_grad():
-        for net, target in ((agent.actor_net, agent.actor_target),
-                            (agent.critic_net, agent.critic_target)):
-            for t, p in zip(target.parameters(), net.parameters(), strict=True):
-                t.lerp_(p, agent.config.tau)
-
-
 def test_smoothness_zero_is_exactly_the_old_update() -> None:
     agent = SwarmDDPG(SWARM, 17, 3, seed=5)
     old = copy.deepcopy(agent)
     for step in range(3):
         batch = _batch(10 + step, 16, 3)
         agent.update(batch)
-        _old_update(old, batch)
+        eager_swarm_update(old, batch)
     for name in ("actor_net", "critic_net", "actor_target", "critic_target"):
         for a, b in zip(getattr(agent, name).parameters(), getattr(old, name).parameters(),
                         strict=True):
             assert torch.equal(a, b), name
+
+
+@pytest.mark.parametrize("architecture", ["deepsets", "attention"])
+def test_the_fused_update_is_the_eager_one(architecture: str) -> None:
+    """`SwarmDDPG.update` shares the critic's encoding and stacks s and s' for the actor;
+    `reference.eager_swarm_update` calls each network apart. Per row the same operations run,
+    but a matrix product over 2n rows may sum in another order than over n, so the results
+    agree to float32 rounding (about 1e-7 relative), which Adam's normalised step can carry to
+    a parameter by at most a few learning rates (1e-4 here) where a gradient element is near 0:
+    after 5 updates every parameter is within 1e-5 of the eager update's."""
+    cfg = dataclasses.replace(SWARM, architecture=architecture, smoothness=0.5,
+                              actor_lr=1e-4, critic_lr=1e-4)
+    agent = SwarmDDPG(cfg, 17, 4, seed=6)
+    eager = copy.deepcopy(agent)
+    for step in range(5):
+        batch = _batch(20 + step, 32, 4)
+        agent.update(batch)
+        eager_swarm_update(eager, batch)
+    moved = 0.0
+    for name in ("actor_net", "critic_net", "actor_target", "critic_target"):
+        for a, b, start in zip(getattr(agent, name).parameters(),
+                               getattr(eager, name).parameters(),
+                               getattr(SwarmDDPG(cfg, 17, 4, seed=6), name).parameters(),
+                               strict=True):
+            torch.testing.assert_close(a, b, rtol=0, atol=1e-5)
+            moved = max(moved, float((a - start).detach().abs().max()))
+    assert moved > 1e-4  # the updates did move the parameters
 
 
 # ----------------------------------------------------------------------------------------------
@@ -421,6 +428,17 @@ def test_unshielded_names_give_the_bare_actor(shielded_file: Path,
     bare = flock_mj.load_policy("tiny_bare")
     assert isinstance(bare, ActorPolicy) and bare.shield == "barrier"
     assert policies.fingerprint("tiny_bare").endswith("-unshielded")
+
+
+def test_the_unshielded_prefix_gives_any_files_bare_actor(shielded_file: Path) -> None:
+    spec = policies.UNSHIELDED_PREFIX + str(shielded_file)
+    bare, inside = flock_mj.load_policy(spec), flock_mj.load_policy(str(shielded_file))
+    assert isinstance(bare, ActorPolicy) and isinstance(inside, BarrierFilter)
+    obs = head_on(bare.task_kwargs)
+    np.testing.assert_array_equal(bare(obs), inside.inner(obs))
+    assert policies.fingerprint(spec) == policies.fingerprint(str(shielded_file)) + "-unshielded"
+    with pytest.raises(CheckpointError, match="no file"):
+        flock_mj.load_policy(policies.UNSHIELDED_PREFIX + "missing.pt")
 
 
 # ----------------------------------------------------------------------------------------------

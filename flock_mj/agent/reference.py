@@ -1,5 +1,6 @@
 """Oracles: a plain eager-PyTorch DDPG of the same networks (the gradient oracle of the tests and
-a benchmark baseline).
+a benchmark baseline), and the large-flock learner's update as first written
+(`eager_swarm_update`, the oracle of `SwarmDDPG.update`).
 """
 
 from __future__ import annotations
@@ -8,6 +9,7 @@ import torch
 from torch import nn
 
 from flock_mj.agent import networks as nets
+from flock_mj.agent import swarm
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.replay import Batch
 
@@ -101,3 +103,30 @@ class PlainDDPG:
             for net, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
                 for p, tp in zip(net.parameters(), target.parameters(), strict=True):
                     tp.mul_(1.0 - tau).add_(p, alpha=tau)
+
+
+def eager_swarm_update(agent: swarm.SwarmDDPG, batch: Batch) -> None:
+    """`SwarmDDPG.update` as first written: each network called on its own, the critic
+    encoding the states twice and the actor running on s and s' apart, and a per-parameter
+    soft update. It steps the agent's own optimisers."""
+    cfg = agent.config
+    s, a, r, s2, not_done = batch
+    r, not_done = r.reshape(-1), not_done.reshape(-1)
+    with torch.no_grad():
+        y = r + cfg.gamma * not_done * agent.critic_target(s2, agent.actor_target(s2))
+    critic_loss = (agent.critic_net(s, a) - y).square().mean()
+    agent.critic_opt.zero_grad(set_to_none=True)
+    critic_loss.backward()
+    mu = agent.actor_net(s)
+    actor_loss = -agent.critic_net(s, mu).mean()
+    if cfg.smoothness > 0:
+        actor_loss = actor_loss + cfg.smoothness * (mu - agent.actor_net(s2)).square().sum(1).mean()
+    agent.actor_opt.zero_grad(set_to_none=True)
+    actor_loss.backward(inputs=list(agent.actor_net.parameters()))
+    agent.critic_opt.step()
+    agent.actor_opt.step()
+    with torch.no_grad():
+        for net, target in ((agent.actor_net, agent.actor_target),
+                            (agent.critic_net, agent.critic_target)):
+            for t, p in zip(target.parameters(), net.parameters(), strict=True):
+                t.lerp_(p, cfg.tau)

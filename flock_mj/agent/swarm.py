@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from flock_mj.agent.config import DDPGConfig
-from flock_mj.agent.ddpg import UpdateInfo
+from flock_mj.agent.ddpg import ActingCopy, UpdateInfo
 from flock_mj.agent.replay import Batch
 from flock_mj.env.columns import NEIGHBOUR_WIDTH
 
@@ -162,13 +162,17 @@ class SwarmDDPG:
             _initialise(net, config.final_init, gen)
         self.actor_target = _frozen_copy(self.actor_net)
         self.critic_target = _frozen_copy(self.critic_net)
-        self.actor_opt = torch.optim.Adam(self.actor_net.parameters(), config.actor_lr,
+        self._actor_params = _tensors(self.actor_net)
+        self._critic_params = _tensors(self.critic_net)
+        self._actor_target_params = _tensors(self.actor_target)
+        self._critic_target_params = _tensors(self.critic_target)
+        self.actor_opt = torch.optim.Adam(self._actor_params, config.actor_lr,
                                           betas=config.adam_betas, eps=config.adam_eps,
-                                          foreach=True)
-        self.critic_opt = torch.optim.Adam(self.critic_net.parameters(), config.critic_lr,
+                                          fused=True)
+        self.critic_opt = torch.optim.Adam(self._critic_params, config.critic_lr,
                                            betas=config.adam_betas, eps=config.adam_eps,
                                            weight_decay=config.critic_weight_decay,
-                                           foreach=True)
+                                           fused=True)
 
     @property
     def actor(self) -> torch.Tensor:
@@ -180,31 +184,51 @@ class SwarmDDPG:
         """Deterministic actions in [-1, 1]: (K, D) float32 -> (K, A)."""
         return self.actor_net(torch.from_numpy(x)).numpy()
 
+    def acting_copy(self) -> ActingCopy:
+        """A copy of the actor that `act`s while `update` runs in another thread."""
+        import copy
+
+        # Not frozen: torch's matmul takes another path for a weight that requires grad (even
+        # under no_grad), so a frozen copy would act 1 ulp apart from `act`.
+        twin = copy.deepcopy(self.actor_net)
+        return ActingCopy(self._actor_params, _tensors(twin), twin)
+
     def update(self, batch: Batch) -> UpdateInfo:
-        """One gradient step of critic and actor, then the soft target updates (Table 1)."""
+        """One gradient step of critic and actor, then the soft target updates (Table 1).
+
+        The arithmetic of `reference.eager_swarm_update`, in fewer calls: the critic encodes
+        the states once for Q(s, a) and Q(s, mu(s)); with the smoothness term the actor runs
+        once on s and s' stacked; one fused Adam kernel and one `_foreach_lerp_` per network.
+        """
         s, a, r, s2, not_done = batch
+        n = s.shape[0]
         r, not_done = r.reshape(-1), not_done.reshape(-1)  # (n,) like the critic's output
+        critic, actor = self.critic_net, self.actor_net
         with torch.no_grad():
             y = r + self.config.gamma * not_done * self.critic_target(s2, self.actor_target(s2))
-        q = self.critic_net(s, a)
+        encoded = critic.encoder(s)
+        q = critic.head(torch.cat([encoded, a], dim=1)).squeeze(1)
         critic_loss = (q - y).square().mean()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
-        mu = self.actor_net(s)
-        q_pi = self.critic_net(s, mu)
+        smooth = self.config.smoothness > 0
+        mu_all = actor(torch.cat([s, s2]) if smooth else s)
+        mu = mu_all[:n]
+        # The actor's gradient reaches no critic weight (backward below takes the actor's
+        # parameters only), so the state encoding is shared detached.
+        q_pi = critic.head(torch.cat([encoded.detach(), mu], dim=1)).squeeze(1)
         actor_loss = -q_pi.mean()
-        if self.config.smoothness > 0:  # CAPS's temporal term: consecutive actions stay close
+        if smooth:  # CAPS's temporal term: consecutive actions stay close
             actor_loss = actor_loss + self.config.smoothness * (
-                mu - self.actor_net(s2)).square().sum(1).mean()
+                mu - mu_all[n:]).square().sum(1).mean()
         self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward(inputs=list(self.actor_net.parameters()))
+        actor_loss.backward(inputs=self._actor_params)
         self.critic_opt.step()
         self.actor_opt.step()
         with torch.no_grad():
-            for net, target in ((self.actor_net, self.actor_target),
-                                (self.critic_net, self.critic_target)):
-                for t, p in zip(target.parameters(), net.parameters(), strict=True):
-                    t.lerp_(p, self.config.tau)
+            torch._foreach_lerp_(self._actor_target_params, self._actor_params, self.config.tau)
+            torch._foreach_lerp_(self._critic_target_params, self._critic_params,
+                                 self.config.tau)
         return UpdateInfo(critic_loss.detach(), actor_loss.detach(), q.detach().mean())
 
     def state_dict(self) -> dict[str, object]:
@@ -221,6 +245,11 @@ class SwarmDDPG:
             value = state[name]
             assert isinstance(value, dict)
             getattr(self, name).load_state_dict(value)
+
+
+def _tensors(net: nn.Module) -> list[torch.Tensor]:
+    """The module's parameters in order, as the plain tensor list torch's `_foreach` ops take."""
+    return list(net.parameters())
 
 
 def _frozen_copy(net: nn.Module) -> nn.Module:

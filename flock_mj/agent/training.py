@@ -7,6 +7,7 @@ import json
 import time
 import warnings
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -20,8 +21,8 @@ from flock_mj.agent.config import (
     TrainConfig,
     normalised_noise_std,
 )
-from flock_mj.agent.ddpg import FlockingDDPG
-from flock_mj.agent.replay import ReplayBuffer
+from flock_mj.agent.ddpg import ActingCopy, FlockingDDPG, UpdateInfo
+from flock_mj.agent.replay import Batch, ReplayBuffer
 from flock_mj.config import changed_fields, from_mapping, to_dict
 from flock_mj.env import rewards, suite
 from flock_mj.env.task import TaskConfig
@@ -98,6 +99,16 @@ class Trainer:
         (§3.1)."""
         self.shield = shield(config.shield, self.task_config)
         """The filter every exploring action passes (None: no shield)."""
+        self._learner: ThreadPoolExecutor | None = None
+        self._acting: ActingCopy | None = None
+        if config.overlap:  # flush-to-zero is per thread: the learner's thread sets its own
+            self._learner = ThreadPoolExecutor(1, "flock-mj-learner", _flush_denormal)
+            self._acting = self.agent.acting_copy()
+
+    def close(self) -> None:
+        """Stops the learner thread of `TrainConfig.overlap` (nothing to do without it)."""
+        if self._learner is not None:
+            self._learner.shutdown()
 
     # ------------------------------------------------------------------------------------------
     def explore(self, inputs: np.ndarray) -> np.ndarray:
@@ -108,7 +119,7 @@ class Trainer:
             TrainingDivergedError: the actor's output is not finite.
         """
         noise = self.rng.normal(0.0, self.noise_std, size=(len(inputs), 2))
-        mu = self.agent.act(inputs)
+        mu = (self._acting or self.agent).act(inputs)
         if not np.isfinite(mu).all():
             raise TrainingDivergedError(f"the actor's output became non-finite: {mu.tolist()}")
         return np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
@@ -124,18 +135,31 @@ class Trainer:
         steps = updates = shielded = flying = 0
         state = swarm.agent_input(ts.observation, self.num_neighbours)
         active = ts.observation["active"] > 0.5
+        if self._acting is not None:
+            self._acting.sync()  # e.g. after a restore
         while not ts.last():
+            # With overlap the step's update starts first, on the replay before this step.
+            learning = self._learner is not None and len(replay) > cfg.learning_starts
+            pending = self._learn(replay.sample(cfg.batch_size, self.rng)) if learning else None
             try:
-                action = self.explore(state)
-            except TrainingDivergedError as e:
-                raise self._diverged(f"{e} at step {steps + 1}", updates, losses) from None
-            flown = action * self.scale
-            if self.shield is not None:  # the replay stores what flew (shielded RL)
-                flown = self.shield.filter(ts.observation, flown)
-                action = (flown / self.scale).astype(np.float32)
-                shielded += int(self.shield.last_modified.sum())
-                flying += int(active.sum())
-            ts = env.step(flown)
+                try:
+                    action = self.explore(state)
+                except TrainingDivergedError as e:
+                    raise self._diverged(f"{e} at step {steps + 1}", updates, losses) from None
+                flown = action * self.scale
+                if self.shield is not None:  # the replay stores what flew (shielded RL)
+                    flown = self.shield.filter(ts.observation, flown)
+                    action = (flown / self.scale).astype(np.float32)
+                    shielded += int(self.shield.last_modified.sum())
+                    flying += int(active.sum())
+                ts = env.step(flown)
+            finally:  # the learner thread never outlives its step, even on an error
+                info = pending.result() if pending is not None else None
+            if info is not None:
+                losses += torch.stack(info)
+                updates += 1
+                assert self._acting is not None
+                self._acting.sync()
             next_state = swarm.agent_input(ts.observation, self.num_neighbours)
             next_active = ts.observation["active"] > 0.5
             # Only UAVs flying before the step store a transition; arriving or crashing ends a
@@ -146,7 +170,7 @@ class Trainer:
             terms += env.task.reward_term_totals()
             state, active = next_state, next_active
             steps += 1
-            if len(replay) > cfg.learning_starts:
+            if self._learner is None and len(replay) > cfg.learning_starts:
                 losses += torch.stack(self.agent.update(replay.sample(cfg.batch_size, self.rng)))
                 updates += 1
         means = (losses / max(updates, 1)).tolist()
@@ -167,6 +191,10 @@ class Trainer:
             **{f"term_{t}": float(v / k) for t, v in zip(rewards.TERMS, terms, strict=True)},
         }
         return row
+
+    def _learn(self, batch: Batch) -> Future[UpdateInfo]:
+        assert self._learner is not None
+        return self._learner.submit(self.agent.update, batch)
 
     def _diverged(self, what: str, updates: int, losses: torch.Tensor) -> TrainingDivergedError:
         c, a, q = (losses / max(updates, 1)).tolist()
@@ -264,6 +292,10 @@ def shield(kind: str, task: TaskConfig) -> BarrierFilter | None:
     return BarrierFilter(None, task.uav, neighbour_radius=task.neighbour_radius)
 
 
+def _flush_denormal() -> None:
+    torch.set_flush_denormal(True)  # the learner thread's own floating-point mode
+
+
 def train_config(values: dict[str, Any] | None = None) -> TrainConfig:
     """A TrainConfig from a nested mapping; unknown keys raise ConfigError."""
     return from_mapping(TrainConfig, values or {})
@@ -287,8 +319,8 @@ def train(config: TrainConfig, resume: bool = False) -> Trainer:
         CheckpointError: a mismatched checkpoint.
         TrainingDivergedError: a loss became non-finite (the last checkpoint stays valid).
     """
-    with rundir.RunLock(config.run_dir), torch_settings(config.threads):
-        trainer = Trainer(config)
+    with rundir.RunLock(config.run_dir), torch_settings(config.threads), \
+            contextlib.closing(Trainer(config)) as trainer:
         _start(trainer, resume)
         with rundir.RunOutputs(trainer.run_dir, LOG_FIELDS, trainer.episode, config.episodes,
                                config.tensorboard, config.progress,
