@@ -9,6 +9,9 @@ calls `advance_batch` and `settle_batch`, which run the same two functions on ev
 flock's buffers. The entry points take the records of `flock_mj.env.buffers` in their `plain`
 form, as Python hands them over, and name them again at once.
 
+The entry points release the GIL (`nogil`), so that training's learner thread
+(`TrainConfig.overlap`) computes while a flock steps.
+
 The loops run over UAVs inside compiled code; no Python loop runs per UAV per step. Profiling
 showed the numpy version of the same logic cost 3-4x the MuJoCo sensing call at K = 7, because
 each of its ~100 array operations costs 1-3 µs on small arrays.
@@ -63,7 +66,7 @@ def contact(px: float, py: float, mx: float, my: float, radius: float) -> float:
     return s if s <= 1.0 else INF
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def advance(flight, controls, walls, target, params):  # pragma: no cover - compiled
     """One control step of eq. (1) for every flying UAV of a flock, stopping each at its first
     contact, and the arrived/crashed flags of the UAVs that finish in it.
@@ -149,7 +152,7 @@ def _first_contact(i, p0, mv, state, walls, target, params):  # pragma: no cover
     return best, what
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def settle(flight, target, buffers, sense_params, reward_params, after_step
            ):  # pragma: no cover - compiled
     """Everything after sensing, for one flock: the state (`observe`), who flies, the
@@ -201,7 +204,7 @@ def _record(kind, record):  # pragma: no cover - compiled
 
 # ----------------------------------------------------------------------------------------------
 # Batches: the same stages over every running flock b of a vector environment
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def advance_batch(flights, controls, walls, targets, running, params
                   ):  # pragma: no cover - compiled
     """`advance` for every running flock b.
@@ -219,7 +222,7 @@ def advance_batch(flights, controls, walls, targets, running, params
             advance(flights[b], controls[b], walls[b], targets[b], params)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def settle_batch(flights, targets, buffers, running, sense_params, reward_params
                  ):  # pragma: no cover - compiled
     """`settle` after a step for every running flock b; `buffers` is a typed list of each
@@ -229,7 +232,7 @@ def settle_batch(flights, targets, buffers, running, sense_params, reward_params
             settle(flights[b], targets[b], buffers[b], sense_params, reward_params, True)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def gather_batch(flights, position, heading, speed):  # pragma: no cover - compiled
     """Copies every flock's (K, 2) positions, (K,) headings and speeds into (B, ...) arrays;
     `flights` as for `advance_batch`."""
