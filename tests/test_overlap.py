@@ -100,7 +100,7 @@ def test_the_acting_copy_is_the_live_actor_after_each_update(tmp_path: Path,
                                                              extra: dict) -> None:
     trainer = Trainer(train_config(tiny(tmp_path, overlap=True, **extra)))
     agent = trainer.agent
-    acting = trainer._acting
+    acting = trainer.acting
     assert acting is not None
     x = np.random.default_rng(0).uniform(-1, 1, (5, trainer.replay.state.shape[1]))
     x = x.astype(np.float32)

@@ -42,7 +42,8 @@ class ActingCopy:
 
     def sync(self) -> None:
         with torch.no_grad():
-            torch._foreach_copy_(self._copy, self._live)
+            for copy, live in zip(self._copy, self._live, strict=True):
+                copy.copy_(live)
 
     @torch.no_grad()
     def act(self, x: np.ndarray) -> np.ndarray:

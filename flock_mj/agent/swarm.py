@@ -164,8 +164,8 @@ class SwarmDDPG:
         self.critic_target = _frozen_copy(self.critic_net)
         self._actor_params = _tensors(self.actor_net)
         self._critic_params = _tensors(self.critic_net)
-        self._actor_target_params = _tensors(self.actor_target)
-        self._critic_target_params = _tensors(self.critic_target)
+        self._live_params = [*self._actor_params, *self._critic_params]
+        self._target_params = [*_tensors(self.actor_target), *_tensors(self.critic_target)]
         self.actor_opt = torch.optim.Adam(self._actor_params, config.actor_lr,
                                           betas=config.adam_betas, eps=config.adam_eps,
                                           fused=True)
@@ -198,7 +198,7 @@ class SwarmDDPG:
 
         The arithmetic of `reference.eager_swarm_update`, in fewer calls: the critic encodes
         the states once for Q(s, a) and Q(s, mu(s)); with the smoothness term the actor runs
-        once on s and s' stacked; one fused Adam kernel and one `_foreach_lerp_` per network.
+        once on s and s' stacked; one fused Adam kernel per network.
         """
         s, a, r, s2, not_done = batch
         n = s.shape[0]
@@ -226,9 +226,8 @@ class SwarmDDPG:
         self.critic_opt.step()
         self.actor_opt.step()
         with torch.no_grad():
-            torch._foreach_lerp_(self._actor_target_params, self._actor_params, self.config.tau)
-            torch._foreach_lerp_(self._critic_target_params, self._critic_params,
-                                 self.config.tau)
+            for target, live in zip(self._target_params, self._live_params, strict=True):
+                target.lerp_(live, self.config.tau)
         return UpdateInfo(critic_loss.detach(), actor_loss.detach(), q.detach().mean())
 
     def state_dict(self) -> dict[str, object]:
@@ -248,7 +247,7 @@ class SwarmDDPG:
 
 
 def _tensors(net: nn.Module) -> list[torch.Tensor]:
-    """The module's parameters in order, as the plain tensor list torch's `_foreach` ops take."""
+    """The module's parameters in order, as a plain tensor list."""
     return list(net.parameters())
 
 

@@ -100,10 +100,11 @@ class Trainer:
         self.shield = shield(config.shield, self.task_config)
         """The filter every exploring action passes (None: no shield)."""
         self._learner: ThreadPoolExecutor | None = None
-        self._acting: ActingCopy | None = None
+        self.acting: ActingCopy | None = None
+        """With `config.overlap`, the copy of the actor the flock acts with (else None)."""
         if config.overlap:  # flush-to-zero is per thread: the learner's thread sets its own
             self._learner = ThreadPoolExecutor(1, "flock-mj-learner", _flush_denormal)
-            self._acting = self.agent.acting_copy()
+            self.acting = self.agent.acting_copy()
 
     def close(self) -> None:
         """Stops the learner thread of `TrainConfig.overlap` (nothing to do without it)."""
@@ -119,7 +120,7 @@ class Trainer:
             TrainingDivergedError: the actor's output is not finite.
         """
         noise = self.rng.normal(0.0, self.noise_std, size=(len(inputs), 2))
-        mu = (self._acting or self.agent).act(inputs)
+        mu = (self.acting or self.agent).act(inputs)
         if not np.isfinite(mu).all():
             raise TrainingDivergedError(f"the actor's output became non-finite: {mu.tolist()}")
         return np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
@@ -135,8 +136,8 @@ class Trainer:
         steps = updates = shielded = flying = 0
         state = swarm.agent_input(ts.observation, self.num_neighbours)
         active = ts.observation["active"] > 0.5
-        if self._acting is not None:
-            self._acting.sync()  # e.g. after a restore
+        if self.acting is not None:
+            self.acting.sync()  # e.g. after a restore
         while not ts.last():
             # With overlap the step's update starts first, on the replay before this step.
             learning = self._learner is not None and len(replay) > cfg.learning_starts
@@ -158,8 +159,8 @@ class Trainer:
             if info is not None:
                 losses += torch.stack(info)
                 updates += 1
-                assert self._acting is not None
-                self._acting.sync()
+                assert self.acting is not None
+                self.acting.sync()
             next_state = swarm.agent_input(ts.observation, self.num_neighbours)
             next_active = ts.observation["active"] > 0.5
             # Only UAVs flying before the step store a transition; arriving or crashing ends a
