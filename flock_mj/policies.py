@@ -135,9 +135,12 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
 
     Raises:
         CheckpointError: the file is missing or not a valid flock_mj checkpoint.
-        ConfigError: unknown keyword arguments.
+        ConfigError: unknown keyword arguments; `UNSHIELDED_PREFIX` before anything but the
+            file of a policy trained inside a shield.
     """
     name = str(spec)
+    if name.startswith(UNSHIELDED_PREFIX):
+        return _bare(name)
     if name in SCRIPTED:
         try:
             return SCRIPTED[name](**kwargs)
@@ -165,6 +168,22 @@ def load_policy(spec: str | Path, **kwargs: Any) -> Policy:
     if _unshielded(name) or actor.shield == "none":
         return actor
     return shielded(actor)
+
+
+def _bare(spec: str) -> Policy:
+    """The actor of `UNSHIELDED_PREFIX` + a checkpoint path, without its shield."""
+    from flock_mj.agent.policy import ActorPolicy
+
+    path = spec.removeprefix(UNSHIELDED_PREFIX)
+    if path in NAMES or path.endswith(".onnx"):
+        raise ConfigError(f"{spec!r}: {UNSHIELDED_PREFIX!r} takes the path of a policy file "
+                          "trained inside a shield; allowed: a .pt path (shipped bare actors "
+                          f"have names: {sorted(UNSHIELDED)})")
+    actor = ActorPolicy.from_checkpoint(policy_file(path))
+    if actor.shield == "none":
+        raise ConfigError(f"{spec!r}: {path} was trained without a shield, so it flies bare "
+                          f"already; allowed: load it as {path!r}")
+    return actor
 
 
 def _unshielded(name: str) -> bool:

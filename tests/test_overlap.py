@@ -1,7 +1,8 @@
 """`TrainConfig.overlap`: the update of each step runs in a learner thread while the flock acts
 on a copy of the actor. Seeded runs repeat exactly, a killed run resumes exactly, each update
-samples the replay as it was before its step, and the acting copy is the live actor after
-every update."""
+runs while its step's env.step does and samples the replay as it was before that step, the
+flock never acts with the live actor, and the acting copy is the live actor after every
+update."""
 
 from __future__ import annotations
 
@@ -25,10 +26,13 @@ SWARM = {"task": {"num_uavs": 3, "num_neighbours": 2, "world": tiny(Path())["tas
 
 
 @pytest.mark.parametrize("extra", [{}, SWARM], ids=["mlp", "deepsets-shielded"])
-def test_two_overlapped_runs_are_identical_and_learn(tmp_path: Path, extra: dict) -> None:
+def test_two_overlapped_runs_are_identical(tmp_path: Path, extra: dict) -> None:
     a = train(train_config(tiny(tmp_path / "a", overlap=True, **extra)))
     b = train(train_config(tiny(tmp_path / "b", overlap=True, **extra)))
     assert a.updates > 50
+    fresh = Trainer(train_config(tiny(tmp_path / "fresh", overlap=True, **extra)))
+    fresh.close()
+    assert not torch.equal(a.agent.actor, fresh.agent.actor)  # the updates moved the actor
     assert losses(tmp_path / "a") == losses(tmp_path / "b")
     torch.testing.assert_close(a.agent.actor, b.agent.actor, rtol=0, atol=0)
     plain = train(train_config(tiny(tmp_path / "plain", **extra)))
@@ -39,9 +43,11 @@ def test_two_overlapped_runs_are_identical_and_learn(tmp_path: Path, extra: dict
     assert losses(tmp_path / "plain") != losses(tmp_path / "a")
 
 
-def test_an_overlapped_run_killed_mid_way_resumes_exactly(tmp_path: Path,
+@pytest.mark.parametrize("extra", [{}, SWARM], ids=["mlp", "deepsets-shielded"])
+def test_an_overlapped_run_killed_mid_way_resumes_exactly(tmp_path: Path, extra: dict,
                                                           monkeypatch: pytest.MonkeyPatch) -> None:
-    straight = train(train_config(tiny(tmp_path / "straight", episodes=6, overlap=True)))
+    run = {"episodes": 6, "overlap": True, **extra}
+    straight = train(train_config(tiny(tmp_path / "straight", **run)))
     original = Trainer.run_episode
 
     def crashing(self: Trainer) -> dict[str, float]:
@@ -51,12 +57,11 @@ def test_an_overlapped_run_killed_mid_way_resumes_exactly(tmp_path: Path,
 
     monkeypatch.setattr(Trainer, "run_episode", crashing)
     with pytest.raises(KeyboardInterrupt):
-        train(train_config(tiny(tmp_path / "killed", episodes=6, overlap=True)))
+        train(train_config(tiny(tmp_path / "killed", **run)))
     monkeypatch.setattr(Trainer, "run_episode", original)
-    resumed = train(train_config(tiny(tmp_path / "killed", episodes=6, overlap=True)),
-                    resume=True)
+    resumed = train(train_config(tiny(tmp_path / "killed", **run)), resume=True)
     assert losses(tmp_path / "killed") == losses(tmp_path / "straight")
-    assert isinstance(resumed.agent, FlockingDDPG) and isinstance(straight.agent, FlockingDDPG)
+    assert isinstance(resumed.agent, FlockingDDPG | SwarmDDPG)
     assert torch.equal(resumed.agent.actor, straight.agent.actor)
 
 
@@ -65,29 +70,37 @@ def test_each_update_runs_beside_its_step_on_the_replay_before_it(tmp_path: Path
                                                                   extra: dict) -> None:
     trainer = Trainer(train_config(tiny(tmp_path, overlap=True, **extra)))
     # Each list is appended by one thread only: the replay's size at each update, and at
-    # each env.step, with the thread's name.
+    # each env.step, with the thread's name; and whether the update saw its step begin.
     at_update: list[tuple[int, str]] = []
     at_step: list[tuple[int, str]] = []
+    beside: list[bool] = []
+    stepping = threading.Event()
     update = trainer.agent.update
     env = trainer.envs[3 if extra else 2]
     step = env.step
 
     def spy_update(batch):  # type: ignore[no-untyped-def]
         at_update.append((len(trainer.replay), threading.current_thread().name))
+        # An update waited for before its step would wait here in vain.
+        beside.append(stepping.wait(timeout=10.0))
+        stepping.clear()
         return update(batch)
 
     def spy_step(action):  # type: ignore[no-untyped-def]
         at_step.append((len(trainer.replay), threading.current_thread().name))
+        stepping.set()
         return step(action)
 
+    def live_act(x):  # type: ignore[no-untyped-def]
+        raise AssertionError("the flock acted with the live actor")
+
     trainer.agent.update = spy_update  # type: ignore[method-assign]
+    trainer.agent.act = live_act  # type: ignore[method-assign]
     env.step = spy_step  # type: ignore[method-assign]
-    try:
+    with trainer:
         for _ in range(3):
             trainer.run_episode()
-    finally:
-        trainer.close()
-    assert len(at_update) > 20
+    assert len(at_update) > 20 and all(beside)
     assert all(name.startswith("flock-mj-learner") for _, name in at_update)
     assert all(name == threading.main_thread().name for _, name in at_step)
     # One update beside every step whose replay, before the step's own transitions, holds more
@@ -99,18 +112,23 @@ def test_each_update_runs_beside_its_step_on_the_replay_before_it(tmp_path: Path
 def test_the_acting_copy_is_the_live_actor_after_each_update(tmp_path: Path,
                                                              extra: dict) -> None:
     trainer = Trainer(train_config(tiny(tmp_path, overlap=True, **extra)))
-    agent = trainer.agent
-    acting = trainer.acting
+    agent, acting = trainer.agent, trainer.acting
     assert acting is not None
     x = np.random.default_rng(0).uniform(-1, 1, (5, trainer.replay.state.shape[1]))
     x = x.astype(np.float32)
     if isinstance(agent, SwarmDDPG):
         x[:, 17 + 5 * 2:] = 1.0
-    before = acting.act(x)
-    try:
-        while trainer.updates == 0:
+    first = acting.act(x)
+    after: list[bool] = []
+    sync = acting.sync
+
+    def checked_sync() -> None:
+        sync()
+        after.append(np.array_equal(acting.act(x), agent.act(x)))
+
+    acting.sync = checked_sync  # type: ignore[method-assign]
+    with trainer:
+        for _ in range(2):
             trainer.run_episode()
-    finally:
-        trainer.close()
-    np.testing.assert_array_equal(acting.act(x), agent.act(x))
-    assert not np.array_equal(acting.act(x), before)
+    assert len(after) == trainer.updates > 10 and all(after)
+    assert not np.array_equal(acting.act(x), first)

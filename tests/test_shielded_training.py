@@ -280,10 +280,11 @@ def test_smoothness_zero_is_exactly_the_old_update() -> None:
 def test_the_fused_update_is_the_eager_one(architecture: str) -> None:
     """`SwarmDDPG.update` shares the critic's encoding and stacks s and s' for the actor;
     `reference.eager_swarm_update` calls each network apart. Per row the same operations run,
-    but a matrix product over 2n rows may sum in another order than over n, so the results
-    agree to float32 rounding (about 1e-7 relative), which Adam's normalised step can carry to
-    a parameter by at most a few learning rates (1e-4 here) where a gradient element is near 0:
-    after 5 updates every parameter is within 1e-5 of the eager update's."""
+    but a matrix product over 2n rows may sum in another order than over n, so gradients agree
+    to float32 rounding (about 1e-7 relative). Adam divides each step by the root of the
+    gradient's running square, so that relative rounding carries to the parameters as about
+    1e-7 of a learning rate (1e-4) per step; 1e-5 after 5 steps leaves a factor of 1e4 (7e-9
+    was measured). Only a gradient element whose sign rounding flips could move further."""
     cfg = dataclasses.replace(SWARM, architecture=architecture, smoothness=0.5,
                               actor_lr=1e-4, critic_lr=1e-4)
     agent = SwarmDDPG(cfg, 17, 4, seed=6)
@@ -439,6 +440,15 @@ def test_the_unshielded_prefix_gives_any_files_bare_actor(shielded_file: Path) -
     assert policies.fingerprint(spec) == policies.fingerprint(str(shielded_file)) + "-unshielded"
     with pytest.raises(CheckpointError, match="no file"):
         flock_mj.load_policy(policies.UNSHIELDED_PREFIX + "missing.pt")
+
+
+def test_the_unshielded_prefix_refuses_what_has_no_shield(shielded_file: Path,
+                                                          tmp_path: Path) -> None:
+    none = _rewritten(shielded_file, tmp_path / "none.pt", shield="none")
+    for spec, why in ((str(none), "trained without a shield"), ("greedy", "takes the path"),
+                      ("swarm", "takes the path"), ("actor.onnx", "takes the path")):
+        with pytest.raises(ConfigError, match=why):
+            flock_mj.load_policy(policies.UNSHIELDED_PREFIX + spec)
 
 
 # ----------------------------------------------------------------------------------------------

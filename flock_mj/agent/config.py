@@ -134,7 +134,9 @@ class TrainConfig:
     flock acts (on a copy of the actor's parameters, synced after every update) and the
     environment steps. The update then samples the replay as it was before the step's own
     transitions: one step older than without overlap, at the same number of updates per step.
-    Deterministic for a seed, but another run than `overlap = False` on the same seed."""
+    Deterministic for a seed, but another run than `overlap = False` on the same seed, so a
+    run resumes with the overlap it started with. Meant for `threads = 1` (each thread would
+    otherwise start its own pool of torch threads)."""
     checkpoint_every: int = 25
     """Episodes between checkpoints (and always after the last)."""
     run_dir: str = "runs/default"

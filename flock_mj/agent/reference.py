@@ -108,7 +108,8 @@ class PlainDDPG:
 def eager_swarm_update(agent: swarm.SwarmDDPG, batch: Batch) -> None:
     """`SwarmDDPG.update` as first written: each network called on its own, the critic
     encoding the states twice and the actor running on s and s' apart, and a per-parameter
-    soft update. It steps the agent's own optimisers."""
+    soft update. It steps the agent's own optimisers (fused Adam in a new `SwarmDDPG`; the
+    update as first written used torch's foreach Adam, which `benchmark_train.py` swaps in)."""
     cfg = agent.config
     s, a, r, s2, not_done = batch
     r, not_done = r.reshape(-1), not_done.reshape(-1)

@@ -239,6 +239,9 @@ class SwarmDDPG:
                 "critic_opt": self.critic_opt.state_dict()}
 
     def load_state_dict(self, state: dict[str, object]) -> None:
+        """Restores everything `state_dict` saved. The optimisers keep the implementation they
+        were saved with: a checkpoint written before fused Adam (foreach) resumes on foreach
+        Adam, so that it continues exactly."""
         for name in ("actor_net", "critic_net", "actor_target", "critic_target", "actor_opt",
                      "critic_opt"):
             value = state[name]
