@@ -263,13 +263,21 @@ def _grads(net: torch.nn.Module) -> list[torch.Tensor]:
     return [g for g in grads if g is not None]
 
 
-def test_smoothness_zero_is_exactly_the_old_update() -> None:
-    agent = SwarmDDPG(SWARM, 17, 3, seed=5)
-    old = copy.deepcopy(agent)
-    for step in range(3):
-        batch = _batch(10 + step, 16, 3)
+def _updated_both_ways(cfg: DDPGConfig, k: int, steps: int, n: int, seed: int
+                       ) -> tuple[SwarmDDPG, SwarmDDPG]:
+    """One agent after `steps` of `SwarmDDPG.update`, its copy after as many of
+    `eager_swarm_update`, on the same batches."""
+    agent = SwarmDDPG(cfg, 17, k, seed=seed)
+    eager = copy.deepcopy(agent)
+    for step in range(steps):
+        batch = _batch(seed * 10 + step, n, k)
         agent.update(batch)
-        eager_swarm_update(old, batch)
+        eager_swarm_update(eager, batch)
+    return agent, eager
+
+
+def test_smoothness_zero_is_exactly_the_old_update() -> None:
+    agent, old = _updated_both_ways(SWARM, k=3, steps=3, n=16, seed=5)
     for name in ("actor_net", "critic_net", "actor_target", "critic_target"):
         for a, b in zip(getattr(agent, name).parameters(), getattr(old, name).parameters(),
                         strict=True):
@@ -287,12 +295,7 @@ def test_the_fused_update_is_the_eager_one(architecture: str) -> None:
     was measured). Only a gradient element whose sign rounding flips could move further."""
     cfg = dataclasses.replace(SWARM, architecture=architecture, smoothness=0.5,
                               actor_lr=1e-4, critic_lr=1e-4)
-    agent = SwarmDDPG(cfg, 17, 4, seed=6)
-    eager = copy.deepcopy(agent)
-    for step in range(5):
-        batch = _batch(20 + step, 32, 4)
-        agent.update(batch)
-        eager_swarm_update(eager, batch)
+    agent, eager = _updated_both_ways(cfg, k=4, steps=5, n=32, seed=6)
     moved = 0.0
     for name in ("actor_net", "critic_net", "actor_target", "critic_target"):
         for a, b, start in zip(getattr(agent, name).parameters(),
