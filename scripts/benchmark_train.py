@@ -8,8 +8,6 @@
   hand-written Adam that FlatAdam replaced is gone; its last timings are in `agent/adam.py`);
 - step: the training step and its parts at K = 3 (environment, noisy inference, storing,
   sampling, update);
-- overlap: ms per training step of `--preset swarm_shielded` at K = 20 (shield, update and
-  all), `TrainConfig.overlap` off and on, one episode of each in turn;
 - swarm: ms per update of the large-flock learner (`--preset swarm_shielded`'s networks, deep
   sets and attention): `SwarmDDPG.update` against the update as first written
   (`agent.reference.eager_swarm_update`, per-network calls and torch's foreach Adam).
@@ -38,7 +36,7 @@ from flock_mj.agent.reference import PlainDDPG, eager_swarm_update
 from flock_mj.agent.replay import ReplayBuffer
 from flock_mj.agent.training import Trainer, train_config
 
-SECTIONS = ("update", "adam", "step", "swarm", "overlap")
+SECTIONS = ("update", "adam", "step", "swarm")
 
 
 def filled_replay(cfg: DDPGConfig, seed: int = 0) -> ReplayBuffer:
@@ -192,38 +190,6 @@ def bench_swarm(args: argparse.Namespace) -> None:
                   f"({t / ours_s:4.2f}x SwarmDDPG.update)")
 
 
-def bench_overlap(args: argparse.Namespace) -> None:
-    values = presets.preset("swarm_shielded")
-    trainers = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for overlap in (False, True):
-            trainers[overlap] = Trainer(train_config({
-                **values, "flock_sizes": (20,), "overlap": overlap, "progress": False,
-                "tensorboard": False, "run_dir": f"{tmp}/{overlap}",
-                "agent": {**values["agent"], "learning_starts": 1_000,
-                          "batch_size": args.batch}}))
-    samples: dict[bool, list[float]] = {False: [], True: []}
-    try:
-        for trainer in trainers.values():  # past learning_starts
-            while trainer.updates == 0:
-                trainer.run_episode()
-        for _ in range(args.rounds):
-            for overlap, trainer in trainers.items():
-                steps, start = trainer.total_steps, time.perf_counter()
-                trainer.run_episode()
-                samples[overlap].append((time.perf_counter() - start)
-                                        / (trainer.total_steps - steps))
-    finally:
-        for trainer in trainers.values():
-            trainer.close()
-    plain, both = (float(np.median(samples[o])) for o in (False, True))
-    print(f"\nTraining step, swarm_shielded at K = 20, batch {args.batch}, {args.threads} "
-          f"thread(s) for torch, median of {args.rounds} episodes each, in turn")
-    print(f"  {'overlap off':32s} {plain * 1e3:7.3f} ms/step")
-    print(f"  {'overlap on (learner thread)':32s} {both * 1e3:7.3f} ms/step  "
-          f"({plain / both:4.2f}x faster)")
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -238,7 +204,7 @@ def main() -> None:
     torch.set_flush_denormal(True)
     for section in args.only:
         {"update": bench_update, "adam": bench_adam, "step": bench_step,
-         "swarm": bench_swarm, "overlap": bench_overlap}[section](args)
+         "swarm": bench_swarm}[section](args)
 
 
 if __name__ == "__main__":

@@ -129,14 +129,6 @@ class TrainConfig:
     `EVAL_SEED_START`, so that no training city is an evaluation city."""
     threads: int = 1
     """torch intra-op threads during `train`; 1 is fastest at batch 64 and leaves a core free."""
-    overlap: bool = False
-    """Collect and learn at once: each step's update runs in a second thread while the
-    flock acts (on a copy of the actor's parameters, synced after every update) and the
-    environment steps. The update then samples the replay as it was before the step's own
-    transitions: one step older than without overlap, at the same number of updates per step.
-    Deterministic for a seed, but another run than `overlap = False` on the same seed, so a
-    run resumes with the overlap it started with. Meant for `threads = 1` (each thread would
-    otherwise start its own pool of torch threads)."""
     checkpoint_every: int = 25
     """Episodes between checkpoints (and always after the last)."""
     run_dir: str = "runs/default"

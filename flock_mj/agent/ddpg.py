@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -22,33 +21,6 @@ class UpdateInfo(NamedTuple):
     critic_loss: torch.Tensor
     actor_loss: torch.Tensor
     mean_q: torch.Tensor
-
-
-class ActingCopy:
-    """A copy of an actor's parameters, acting with them: training's collection thread acts on
-    it while the learner's update writes the live parameters (`TrainConfig.overlap`). `sync`
-    copies the live parameters in again.
-
-    Args:
-        live: the learner's actor parameters.
-        copy: tensors of the same shapes, which `forward` reads.
-        forward: (N, D) float32 inputs -> (N, A) actions in [-1, 1], computed from `copy`.
-    """
-
-    def __init__(self, live: list[torch.Tensor], copy: list[torch.Tensor],
-                 forward: Callable[[torch.Tensor], torch.Tensor]):
-        self._live, self._copy, self._forward = live, copy, forward
-        self.sync()
-
-    def sync(self) -> None:
-        with torch.no_grad():
-            for copy, live in zip(self._copy, self._live, strict=True):
-                copy.copy_(live)
-
-    @torch.no_grad()
-    def act(self, x: np.ndarray) -> np.ndarray:
-        """Deterministic actions in [-1, 1] of the copied parameters: (K, D) float32 -> (K, A)."""
-        return self._forward(torch.from_numpy(x)).numpy()
 
 
 class FlockingDDPG:
@@ -97,12 +69,6 @@ class FlockingDDPG:
     def act(self, state: np.ndarray) -> np.ndarray:
         """Deterministic actions mu(s), normalised to [-1, 1]: (K, S) float32 -> (K, A)."""
         return nets.actor_forward(self._a, torch.from_numpy(state)).action.numpy()
-
-    def acting_copy(self) -> ActingCopy:
-        """A copy of the actor that `act`s while `update` runs in another thread."""
-        flat = self.actor.clone()
-        views = self.actor_layout.views(flat)
-        return ActingCopy([self.actor], [flat], lambda x: nets.actor_forward(views, x).action)
 
     def update(self, batch: Batch) -> UpdateInfo:
         """One gradient step of actor and critic on a batch, then the soft target updates.

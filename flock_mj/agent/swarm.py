@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from flock_mj.agent.config import DDPGConfig
-from flock_mj.agent.ddpg import ActingCopy, UpdateInfo
+from flock_mj.agent.ddpg import UpdateInfo
 from flock_mj.agent.replay import Batch
 from flock_mj.env.columns import NEIGHBOUR_WIDTH
 
@@ -183,15 +183,6 @@ class SwarmDDPG:
     def act(self, x: np.ndarray) -> np.ndarray:
         """Deterministic actions in [-1, 1]: (K, D) float32 -> (K, A)."""
         return self.actor_net(torch.from_numpy(x)).numpy()
-
-    def acting_copy(self) -> ActingCopy:
-        """A copy of the actor that `act`s while `update` runs in another thread."""
-        import copy
-
-        # Not frozen: torch's matmul takes another path for a weight that requires grad (even
-        # under no_grad), so a frozen copy would act 1 ulp apart from `act`.
-        twin = copy.deepcopy(self.actor_net)
-        return ActingCopy(self._actor_params, _tensors(twin), twin)
 
     def update(self, batch: Batch) -> UpdateInfo:
         """One gradient step of critic and actor, then the soft target updates (Table 1).

@@ -7,11 +7,9 @@ import json
 import time
 import warnings
 from collections.abc import Iterator
-from concurrent.futures import Future, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
-import dm_env
 import numpy as np
 import torch
 
@@ -22,8 +20,8 @@ from flock_mj.agent.config import (
     TrainConfig,
     normalised_noise_std,
 )
-from flock_mj.agent.ddpg import ActingCopy, FlockingDDPG, UpdateInfo
-from flock_mj.agent.replay import Batch, ReplayBuffer
+from flock_mj.agent.ddpg import FlockingDDPG
+from flock_mj.agent.replay import ReplayBuffer
 from flock_mj.config import changed_fields, from_mapping, to_dict
 from flock_mj.env import rewards, suite
 from flock_mj.env.task import TaskConfig
@@ -100,27 +98,6 @@ class Trainer:
         (§3.1)."""
         self.shield = shield(config.shield, self.task_config)
         """The filter every exploring action passes (None: no shield)."""
-        self._learner: ThreadPoolExecutor | None = None
-        self.acting: ActingCopy | None = None
-        """With `config.overlap`, the copy of the actor the flock acts with (else None)."""
-        if config.overlap:
-            # Flush-to-zero is a per-thread mode, which a thread inherits from the one that
-            # creates it (at the first update); the learner sets it itself, so that it flushes
-            # as `train` does whichever thread starts it.
-            self._learner = ThreadPoolExecutor(1, "flock-mj-learner", _flush_denormal)
-            self.acting = self.agent.acting_copy()
-
-    def close(self) -> None:
-        """Stops the learner thread of `TrainConfig.overlap` (nothing to do without it); a
-        closed trainer with overlap cannot learn again."""
-        if self._learner is not None:
-            self._learner.shutdown()
-
-    def __enter__(self) -> Trainer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     # ------------------------------------------------------------------------------------------
     def explore(self, inputs: np.ndarray) -> np.ndarray:
@@ -131,7 +108,7 @@ class Trainer:
             TrainingDivergedError: the actor's output is not finite.
         """
         noise = self.rng.normal(0.0, self.noise_std, size=(len(inputs), 2))
-        mu = (self.acting or self.agent).act(inputs)
+        mu = self.agent.act(inputs)
         if not np.isfinite(mu).all():
             raise TrainingDivergedError(f"the actor's output became non-finite: {mu.tolist()}")
         return np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
@@ -148,24 +125,17 @@ class Trainer:
         state = swarm.agent_input(ts.observation, self.num_neighbours)
         active = ts.observation["active"] > 0.5
         while not ts.last():
-            # With overlap the step's update starts first, on the replay before this step.
-            learning = self._learner is not None and len(replay) > cfg.learning_starts
-            pending = self._learn(replay.sample(cfg.batch_size, self.rng)) if learning else None
             try:
-                action, ts, changed = self._fly(env, ts, state)
+                action = self.explore(state)
             except TrainingDivergedError as e:
-                _settle(pending)
                 raise self._diverged(f"{e} at step {steps + 1}", updates, losses) from None
-            except BaseException:
-                _settle(pending)  # the learner thread never outlives its step
-                raise
-            if pending is not None:
-                losses += torch.stack(pending.result())
-                updates += 1
-                assert self.acting is not None
-                self.acting.sync()
-            shielded += changed
-            flying += int(active.sum()) if self.shield is not None else 0
+            flown = action * self.scale
+            if self.shield is not None:  # the replay stores what flew (shielded RL)
+                flown = self.shield.filter(ts.observation, flown)
+                action = (flown / self.scale).astype(np.float32)
+                shielded += int(self.shield.last_modified.sum())
+                flying += int(active.sum())
+            ts = env.step(flown)
             next_state = swarm.agent_input(ts.observation, self.num_neighbours)
             next_active = ts.observation["active"] > 0.5
             # Only UAVs flying before the step store a transition; arriving or crashing ends a
@@ -176,7 +146,7 @@ class Trainer:
             terms += env.task.reward_term_totals()
             state, active = next_state, next_active
             steps += 1
-            if self._learner is None and len(replay) > cfg.learning_starts:
+            if len(replay) > cfg.learning_starts:
                 losses += torch.stack(self.agent.update(replay.sample(cfg.batch_size, self.rng)))
                 updates += 1
         means = (losses / max(updates, 1)).tolist()
@@ -197,22 +167,6 @@ class Trainer:
             **{f"term_{t}": float(v / k) for t, v in zip(rewards.TERMS, terms, strict=True)},
         }
         return row
-
-    def _fly(self, env: suite.FlockEnvironment, ts: dm_env.TimeStep, state: np.ndarray
-             ) -> tuple[np.ndarray, dm_env.TimeStep, int]:
-        """One step of the flock: explore, shield, step. Returns the normalised action flown
-        (what the replay stores), the new time step and how many UAVs the shield changed."""
-        action = self.explore(state)
-        flown = action * self.scale
-        if self.shield is None:
-            return action, env.step(flown), 0
-        flown = self.shield.filter(ts.observation, flown)  # the replay stores what flew
-        changed = int(self.shield.last_modified.sum())
-        return (flown / self.scale).astype(np.float32), env.step(flown), changed
-
-    def _learn(self, batch: Batch) -> Future[UpdateInfo]:
-        assert self._learner is not None
-        return self._learner.submit(self.agent.update, batch)
 
     def _diverged(self, what: str, updates: int, losses: torch.Tensor) -> TrainingDivergedError:
         c, a, q = (losses / max(updates, 1)).tolist()
@@ -276,8 +230,6 @@ class Trainer:
                                   f"architecture: {type(e).__name__}: {e}") from e
         self.episode, self.total_steps = int(obj["episode"]), int(obj["total_steps"])
         self.updates, self.wall_s = int(obj["updates"]), float(obj["wall_s"])
-        if self.acting is not None:
-            self.acting.sync()
 
     def export_policy(self, path: str | Path, meta: dict[str, Any] | None = None) -> None:
         """Writes the actor alone (a few hundred kB) with the config to rebuild it."""
@@ -312,17 +264,6 @@ def shield(kind: str, task: TaskConfig) -> BarrierFilter | None:
     return BarrierFilter(None, task.uav, neighbour_radius=task.neighbour_radius)
 
 
-def _settle(pending: Future[UpdateInfo] | None) -> None:
-    """Waits for an update in flight, leaving its own error (if any) to the exception already
-    on its way."""
-    if pending is not None:
-        wait([pending])
-
-
-def _flush_denormal() -> None:
-    torch.set_flush_denormal(True)  # the learner thread's own floating-point mode
-
-
 def train_config(values: dict[str, Any] | None = None) -> TrainConfig:
     """A TrainConfig from a nested mapping; unknown keys raise ConfigError."""
     return from_mapping(TrainConfig, values or {})
@@ -332,7 +273,6 @@ def train(config: TrainConfig, resume: bool = False) -> Trainer:
     """Trains to `config.episodes`, writing checkpoint.pt, policy.pt, log.csv and tb/ in run_dir.
 
     The run directory is locked for the duration; torch runs with `config.threads` threads.
-    The returned trainer is closed (with overlap, its learner thread has stopped).
 
     Args:
         config: the run.
@@ -347,8 +287,8 @@ def train(config: TrainConfig, resume: bool = False) -> Trainer:
         CheckpointError: a mismatched checkpoint.
         TrainingDivergedError: a loss became non-finite (the last checkpoint stays valid).
     """
-    with rundir.RunLock(config.run_dir), torch_settings(config.threads), \
-            Trainer(config) as trainer:
+    with rundir.RunLock(config.run_dir), torch_settings(config.threads):
+        trainer = Trainer(config)
         _start(trainer, resume)
         with rundir.RunOutputs(trainer.run_dir, LOG_FIELDS, trainer.episode, config.episodes,
                                config.tensorboard, config.progress,

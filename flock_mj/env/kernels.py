@@ -9,8 +9,8 @@ calls `advance_batch` and `settle_batch`, which run the same two functions on ev
 flock's buffers. The entry points take the records of `flock_mj.env.buffers` in their `plain`
 form, as Python hands them over, and name them again at once.
 
-The entry points release the GIL (`nogil`), so that training's learner thread
-(`TrainConfig.overlap`) computes while a flock steps.
+The entry points release the GIL (`nogil`), so that other Python threads run while a flock
+steps.
 
 The loops run over UAVs inside compiled code; no Python loop runs per UAV per step. Profiling
 showed the numpy version of the same logic cost 3-4x the MuJoCo sensing call at K = 7, because
