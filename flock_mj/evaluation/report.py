@@ -35,6 +35,40 @@ def markdown_table(cells: Sequence[Cell], paper: dict[tuple[str, int], float] | 
     return "\n".join(lines) + "\n"
 
 
+PIVOT_METRICS = {
+    "success": ("success rate", lambda c: f"{100 * c.success_rate:.1f}%"),
+    "collision": ("UAV-UAV collisions (share of UAVs)", lambda c: f"{100 * c.collision_rate:.1f}%"),
+    "steer": ("steering change per step (rad)", lambda c: f"{c.steer_change:.3f}"),
+    "arrival": ("mean arrival step", lambda c: f"{c.mean_arrival_time:.0f}"),
+}
+"""Metric name -> (its heading, how a cell shows it), for `pivot_tables`."""
+
+
+def pivot_tables(cells: Sequence[Cell], rows: Sequence[tuple[str, str]],
+                 metrics: Sequence[str] = tuple(PIVOT_METRICS)) -> str:
+    """Markdown tables, one per metric: a row per (label, policy) of `rows`, a column per
+    flock size of those policies' cells ("-" where a policy has no cell at a size).
+
+    Raises:
+        KeyError: an unknown metric, or a policy with no cell at all.
+    """
+    by_key = {(c.policy, c.num_uavs): c for c in cells}
+    sizes = sorted({c.num_uavs for c in cells if c.policy in {p for _, p in rows}})
+    for _, policy in rows:
+        if not any((policy, k) in by_key for k in sizes):
+            raise KeyError(f"no cell of policy {policy!r}")
+    out = []
+    for metric in metrics:
+        heading, show = PIVOT_METRICS[metric]
+        lines = [f"**{heading}**", "", "| | " + " | ".join(f"K = {k}" for k in sizes) + " |",
+                 "|---|" + "---|" * len(sizes)]
+        for label, policy in rows:
+            values = [show(by_key[policy, k]) if (policy, k) in by_key else "-" for k in sizes]
+            lines.append(f"| {label} | " + " | ".join(values) + " |")
+        out.append("\n".join(lines) + "\n")
+    return "\n".join(out)
+
+
 def write_report(cells: Sequence[Cell], stem: str | Path, title: str = "",
                  paper: dict[tuple[str, int], float] | None = None) -> tuple[Path, Path]:
     """Writes `stem`.md and `stem`.json, atomically; returns their paths."""
