@@ -29,6 +29,8 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "barrier-quick": ("docs/results/barrier_quick.md",),
     "ppo-curves": ("docs/results/ppo_curves.md",),
     "ppo-b10": ("docs/results/ppo_b10.md",),
+    "masac-curves": ("docs/results/masac_curves.md",),
+    "masac-b1": ("docs/results/masac_b1.md",),
 }
 """Section -> the tables it shows; several tables are merged under the first one's header."""
 VERBATIM: dict[str, str] = {
@@ -40,6 +42,7 @@ VERBATIM: dict[str, str] = {
     "seeds-p1-k3": "docs/results/seeds_p1_k3.md",
     "seeds-mappo-b1": "docs/results/seeds_mappo_b1.md",
     "seeds-ippo-b1": "docs/results/seeds_ippo_b1.md",
+    "seeds-masac-b1": "docs/results/seeds_masac_b1.md",
 }
 """Section -> a report shown whole (its tables and their headings), its "## " title dropped."""
 START = re.compile(r"^<!-- ([A-Za-z0-9_-]+):start -->$", re.M)
