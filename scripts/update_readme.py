@@ -43,6 +43,7 @@ VERBATIM: dict[str, str] = {
     "seeds-mappo-b1": "docs/results/seeds_mappo_b1.md",
     "seeds-ippo-b1": "docs/results/seeds_ippo_b1.md",
     "seeds-masac-b1": "docs/results/seeds_masac_b1.md",
+    "study-learners": "docs/results/study_learners/learners.md",
 }
 """Section -> a report shown whole (its tables and their headings), its "## " title dropped."""
 START = re.compile(r"^<!-- ([A-Za-z0-9_-]+):start -->$", re.M)
