@@ -61,6 +61,20 @@ def shared_actor(env: FlockTorchRLEnv, hidden: tuple[int, int]) -> Probabilistic
                               return_log_prob=True, log_prob_key=(GROUP, "log_prob"))
 
 
+def collect(env: FlockTorchRLEnv, actor: ProbabilisticActor, td: Any, steps: int,
+            running: torch.Tensor) -> tuple[Any, Any, list[float]]:
+    """`steps` steps of every flock from `td`, without gradients: the batch (with per-UAV done
+    flags), where the next batch continues, and the mean per-UAV returns of the episodes that
+    ended in it (`running` carries the unfinished ones' sums)."""
+    with torch.no_grad():
+        batch = env.rollout(steps, actor, auto_reset=False, tensordict=td,
+                            break_when_any_done=False)
+        td = env.step_mdp(batch[..., -1])
+        returns = finished_returns(batch, running)
+        per_uav_dones(batch)
+    return batch, td, returns
+
+
 def per_uav_dones(batch: Any) -> None:
     """Copies the flock's done and terminated flags to every UAV, as losses read them per
     agent."""
@@ -81,6 +95,18 @@ def finished_returns(batch: Any, running: torch.Tensor) -> list[float]:
             out.append(float(running[b].mean()))
             running[b] = 0.0
     return out
+
+
+def export_run(actor: ProbabilisticActor, config: Any, path: str | Path, kind: str,
+               meta: dict[str, Any] | None = None) -> Path:
+    """`export_actor` for a run of `config` (a PPOConfig or SACConfig, stored under `kind` in
+    the file's meta beside the trainer's name): its task is read off a one-flock env."""
+    env = make_env(1, config.num_uavs, config.protocol, config.time_limit, config.seed)
+    task_config = env.venv.config
+    env.close()
+    return export_actor(actor, task_config, config.hidden, path,
+                        {"trainer": f"torchrl {config.algorithm}", kind: to_dict(config),
+                         **(meta or {})})
 
 
 def export_actor(actor: ProbabilisticActor, task_config: TaskConfig, hidden: tuple[int, int],

@@ -21,14 +21,13 @@ import numpy as np
 from flock_mj.adapters import missing_extra
 from flock_mj.adapters.torchrl import GROUP, FlockTorchRLEnv
 from flock_mj.adapters.torchrl_actor import (
-    export_actor,
-    finished_returns,
+    collect,
+    export_run,
     make_env,
-    per_uav_dones,
     shared_actor,
 )
 from flock_mj.agent.training import TrainingDivergedError
-from flock_mj.config import check_int, check_range, to_dict
+from flock_mj.config import check_int, check_range
 from flock_mj.errors import ConfigError
 
 try:
@@ -135,14 +134,9 @@ def train(config: SACConfig, log: Callable[[dict[str, float]], None] | None = No
     episode_return = torch.zeros(config.num_envs, env.venv.num_uavs)
     frames, updates, start = 0, 0, time.monotonic()
     while frames < config.frames:
-        with torch.no_grad():
-            batch = env.rollout(config.rollout, actor, auto_reset=False, tensordict=td,
-                                break_when_any_done=False)
-            td = env.step_mdp(batch[..., -1])  # where the next batch continues
-            returns = finished_returns(batch, episode_return)
-            per_uav_dones(batch)
-            reward = batch.get(("next", GROUP, "reward"))
-            batch.set(("next", GROUP, "reward"), reward.to(torch.float32))
+        batch, td, returns = collect(env, actor, td, config.rollout, episode_return)
+        reward = batch.get(("next", GROUP, "reward"))  # float64 from the env
+        batch.set(("next", GROUP, "reward"), reward.to(torch.float32))
         buffer.extend(batch.reshape(-1))
         frames += config.num_envs * config.rollout
         if len(buffer) >= config.learning_starts:
@@ -176,9 +170,4 @@ def export_policy(actor: ProbabilisticActor, config: SACConfig, path: str | Path
                   meta: dict[str, Any] | None = None) -> Path:
     """Writes the deterministic actor (tanh of the location head) as a flock_mj policy file,
     which `flock_mj.load_policy(path)` flies like Flocking-DDPG's."""
-    env, _, _ = build(dataclasses.replace(config, num_envs=1))
-    task_config = env.venv.config
-    env.close()
-    return export_actor(actor, task_config, config.hidden, path,
-                        {"trainer": f"torchrl {config.algorithm}", "sac": to_dict(config),
-                         **(meta or {})})
+    return export_run(actor, config, path, "sac", meta)
