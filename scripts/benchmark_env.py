@@ -1,13 +1,19 @@
 """Benchmarks env.step and the vector env against MuJoCo's bare sensing call, and reset.
 
     python scripts/benchmark_env.py [--sizes 3 7 20 50] [--steps 2000] [--policy greedy]
-        [--num-envs 64] [--only {all,step,reset}] [--resets 200]
+        [--num-envs 64] [--only {all,step,reset}] [--resets 200] [--vmas]
 
 For each K it loads the default "navigate" city and times, interleaved in rounds: `env.step`
 (actions computed outside the timed call; resets at episode ends are not timed), and
 `mj_kinematics + mj_sensorPos` on the same compiled model, the MuJoCo work a step cannot avoid.
 Then `load_vector` with `--num-envs` environments on two sensing threads, random actions, resets
 included (an environment whose episode ended restarts inside the timed step).
+
+--vmas adds VMAS's `navigation` scenario (`pip install -e ".[bench]"`) in the same run: 256
+batched environments of K agents on the CPU, random actions, an episode limit of 100 steps with
+every finished environment reset inside the timed loop (`reset()` when all finished at once,
+`reset_at(i)` otherwise), its torch on this process's threads; it prints VMAS's UAV-steps/s
+beside the vector env's and their ratio.
 
 The reset table (`--only reset` prints it alone): median µs of `env.reset()` and of a vector
 environment's `restart(b)` (8 environments, cycling b) over `--resets` calls each, interleaved
@@ -153,6 +159,36 @@ def benchmark_vector(num_uavs: int, num_envs: int, steps: int, seed: int) -> flo
     return num_uavs * num_envs * n / elapsed / 1e3
 
 
+def benchmark_vmas(num_agents: int, num_envs: int, steps: int, seed: int) -> float:
+    """Thousand agent-steps/s of VMAS's `navigation` scenario (see the module docstring)."""
+    try:
+        import torch
+        import vmas
+    except ImportError as e:
+        raise SystemExit(f"--vmas needs VMAS: pip install -e \".[bench]\" ({e})") from e
+    env = vmas.make_env("navigation", num_envs=num_envs, device="cpu", continuous_actions=True,
+                        max_steps=100, seed=seed, n_agents=num_agents)
+    env.reset()
+    actions = [env.get_random_actions() for _ in range(16)]
+
+    def step(i: int) -> None:
+        _, _, dones, _ = env.step(actions[i % 16])
+        if bool(dones.all()):
+            env.reset()
+        else:
+            for b in torch.nonzero(dones).flatten().tolist():
+                env.reset_at(b)
+
+    for i in range(20):  # warm-up
+        step(i)
+    n = max(steps * 4 // num_envs, 100)  # at least one episode limit inside the timed loop
+    t0 = time.perf_counter()
+    for i in range(n):
+        step(i)
+    elapsed = time.perf_counter() - t0
+    return num_agents * num_envs * n / elapsed / 1e3
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[3, 7, 20, 50],
@@ -165,21 +201,29 @@ def main() -> None:
     parser.add_argument("--only", choices=["all", "step", "reset"], default="all",
                         help="print only the step table or only the reset table")
     parser.add_argument("--resets", type=int, default=200, help="timed resets per K")
+    parser.add_argument("--vmas", action="store_true",
+                        help="also time VMAS's navigation scenario (256 envs) at each K")
+    parser.add_argument("--vmas-envs", type=int, default=256, help="VMAS batch size")
     args = parser.parse_args()
     if args.only != "reset":
         print(f"navigate city, {args.steps} timed steps per K, policy={args.policy}; kUps: "
               "thousand UAV-steps/s; tall N: buildings the rays test (last city)")
         header = (f"{'K':>4} {'tall N':>7} {'env.step µs':>12} {'sensing µs':>11} "
                   f"{'env.step kUps':>14} {'sensing kUps':>13} {'step/sense':>11} "
-                  f"{'reset ms':>9} {'vector kUps':>12}")
+                  f"{'reset ms':>9} {'vector kUps':>12}"
+                  + (f" {'VMAS kUps':>10} {'vector/VMAS':>12}" if args.vmas else ""))
         print(header)
         print("-" * len(header))
         for k in args.sizes:
             r = benchmark(k, args.steps, args.rounds, args.policy, args.seed)
-            print(f"{r['K']:>4} {r['buildings_in_rays']:>7} {r['step_us']:>12.1f} "
-                  f"{r['sense_us']:>11.1f} {r['step_kups']:>14.1f} {r['sense_kups']:>13.1f} "
-                  f"{r['ratio']:>11.2f} {r['reset_ms']:>9.1f} "
-                  f"{benchmark_vector(k, args.num_envs, args.steps, args.seed):>12.1f}")
+            vector = benchmark_vector(k, args.num_envs, args.steps, args.seed)
+            line = (f"{r['K']:>4} {r['buildings_in_rays']:>7} {r['step_us']:>12.1f} "
+                    f"{r['sense_us']:>11.1f} {r['step_kups']:>14.1f} {r['sense_kups']:>13.1f} "
+                    f"{r['ratio']:>11.2f} {r['reset_ms']:>9.1f} {vector:>12.1f}")
+            if args.vmas:
+                theirs = benchmark_vmas(k, args.vmas_envs, args.steps, args.seed)
+                line += f" {theirs:>10.1f} {vector / theirs:>11.2f}x"
+            print(line, flush=True)
     if args.only != "step":
         print(f"\nnavigate city, resets: medians of {args.resets} calls per K; sensing and city "
               "are parts of a reset, timed apart")

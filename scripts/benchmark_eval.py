@@ -1,5 +1,7 @@
 """Times evaluation two ways on the same cells, in one run: one fresh environment per episode
-(the reference path) and the batched vector-environment path; checks they agree exactly.
+(the reference path) and the batched vector-environment path; checks they agree exactly. Each
+path runs every policy's cells as the jobs of one worker pool (`evaluate_policies`, as
+`flock-mj evaluate` and the study do).
 
     python scripts/benchmark_eval.py [--policies protocol1 protocol2] [--episodes 200]
         [--workers 2] [--landed DIR]
@@ -17,8 +19,8 @@ import subprocess
 import sys
 import time
 
-from flock_mj.evaluation.cells import evaluate
-from flock_mj.evaluation.executors import single_thread
+from flock_mj.evaluation.cells import evaluate_policies
+from flock_mj.evaluation.executors import LocalExecutor, single_thread
 
 
 def main() -> None:
@@ -34,9 +36,9 @@ def main() -> None:
     cells: dict[str, list] = {}
     for name, single in (("single env per episode", True), ("batched vector env", False)):
         t0 = time.perf_counter()
-        cells[name] = [c for p in args.policies for c in evaluate(
-            p, args.sizes, None, args.episodes, workers=args.workers, progress=False,
-            single=single)]
+        cells[name] = evaluate_policies(args.policies, args.sizes, None, args.episodes,
+                                        executor=LocalExecutor(args.workers, progress=False),
+                                        single=single)
         times[name] = time.perf_counter() - t0
     if args.landed:
         cmd = [sys.executable, os.path.join(args.landed, "scripts", "evaluate.py"),

@@ -59,3 +59,19 @@ def test_wilson_interval_widens_with_confidence_and_knows_nothing_of_no_trials()
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     assert (lo99, hi99) == pytest.approx((centre - half, centre + half), abs=1e-6)
+
+
+def test_connected_of_many_flocks_equals_scipy_components_of_each_active_subset() -> None:
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(0)
+    positions = rng.uniform(0.0, 110.0, (300, 9, 2))
+    active = rng.random((300, 9)) < 0.7
+    got = metrics.connected(positions, active, 50.0)
+    expected = []
+    for p, a in zip(positions, active, strict=True):
+        q = p[a]
+        near = np.hypot(*(q[:, None, :] - q[None, :, :]).transpose(2, 0, 1)) <= 50.0
+        expected.append(len(q) < 2 or connected_components(near, directed=False)[0] == 1)
+    assert got.tolist() == expected
+    assert 30 < sum(expected) < 270  # both outcomes are exercised

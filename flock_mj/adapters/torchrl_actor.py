@@ -113,20 +113,37 @@ def export_actor(actor: ProbabilisticActor, task_config: TaskConfig, hidden: tup
                  path: str | Path, meta: dict[str, Any]) -> Path:
     """Writes the deterministic actor (tanh of the location head) as a flock_mj policy file,
     which `flock_mj.load_policy(path)` flies like Flocking-DDPG's; `meta` names the trainer."""
-    body = actor.module[0].module[0]  # the shared MultiAgentMLP (its weights live in .params)
-    params = body.params.flatten_keys()
-    agent = DDPGConfig(hidden=hidden)
+    return export_mlp(actor.module[0].module[0], task_config, hidden, path, meta)
+
+
+def export_mlp(body: MultiAgentMLP, task_config: TaskConfig, hidden: tuple[int, int],
+               path: str | Path, meta: dict[str, Any]) -> Path:
+    """`export_actor` of an actor's shared MultiAgentMLP body (state -> hidden -> location and
+    scale, ReLU), wherever it was trained (this package's learners, BenchMARL's).
+
+    Raises:
+        ValueError: the body does not share its parameters or has not three linear layers.
+    """
+    if not body.share_params:
+        raise ValueError("the actor's MultiAgentMLP does not share its parameters")
+    params = body.params.flatten_keys()  # its weights live in .params
+    names = list(params.keys())
+    linear = sorted({key.rsplit(".", 1)[0] for key in names if key.endswith("weight")},
+                    key=lambda name: int(name.rsplit(".", 1)[-1]))
+    if len(linear) != 3:
+        raise ValueError(f"the actor has linear layers {linear}; expected 3")
     layout = networks.actor_layout(task_config.state_size, hidden, 2)
     flat = torch.zeros(layout.size)
     views = layout.views(flat)
-    for i, key in enumerate(("0", "2", "4"), start=1):
+    for i, key in enumerate(linear, start=1):
         weight, bias = params[f"{key}.weight"].detach(), params[f"{key}.bias"].detach()
         if i == 3:  # the location half of (location, scale)
             weight, bias = weight[:2], bias[:2]
         views[f"w{i}"].copy_(weight.t())
         views[f"b{i}"].copy_(bias)
     task = to_dict(task_config)
-    saved = {"agent": to_dict(agent), "task": task, "resolved_task": task, "meta": meta}
+    saved = {"agent": to_dict(DDPGConfig(hidden=hidden)), "task": task, "resolved_task": task,
+             "meta": meta}
     checkpoint.save_atomic({"format": checkpoint.POLICY_FORMAT, "config": json.dumps(saved),
                             "actor": flat}, path)
     return Path(path)

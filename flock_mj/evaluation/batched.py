@@ -11,7 +11,7 @@ import dm_env
 import numpy as np
 
 from flock_mj.env.vector import FlockVectorEnv
-from flock_mj.evaluation.rollout import EpisodeMeter, EpisodeResult
+from flock_mj.evaluation.meter import BatchMeter, EpisodeResult
 from flock_mj.policy_api import Observation, Policy
 
 BatchPolicy = Callable[[Observation], np.ndarray]
@@ -39,71 +39,71 @@ def batched(policy: Policy) -> BatchPolicy:
 
 
 def run_episodes(policy: Policy, task_name: str, task: Mapping[str, Any], seeds: Sequence[int],
-                 num_envs: int = 32, threads: int = 1) -> list[EpisodeResult]:
+                 num_envs: int = 32, threads: int = 1, venv: FlockVectorEnv | None = None
+                 ) -> list[EpisodeResult]:
     """One episode per seed, each in the city `load(task_name, {**task, "random": seed})` draws.
 
     A `stateful` policy (the random controller) flies every episode from a fresh copy of
     `policy` as given, each flock calling its own copy, so that an episode's result does not
     depend on the episodes before it; any other is shared (see `batched` for how it is called).
+    The metrics of all flocks are taken together (`meter.BatchMeter`).
 
     Args:
         policy: any policy.
         seeds: city seeds; results come back in this order.
         num_envs: flocks stepped together.
         threads: sensing threads of the vector environment.
+        venv: a vector environment of `task_name` and `task` to run in (any seed, any history:
+            each flock restarts in its episode's city), left open; None: a new one of
+            min(num_envs, len(seeds)) flocks, closed at the end.
     """
     seeds = [int(s) for s in seeds]
-    n = max(1, min(num_envs, len(seeds)))
-    venv = FlockVectorEnv(task_name, n, {**task, "random": seeds[0] if seeds else 0},
-                          threads=threads)
+    own = venv is None
+    if venv is None:
+        venv = FlockVectorEnv(task_name, max(1, min(num_envs, len(seeds))),
+                              {**task, "random": seeds[0] if seeds else 0}, threads=threads)
+    n = venv.num_envs
     config = venv.config
-    meters: list[EpisodeMeter | None] = [None] * n
+    meter = BatchMeter(n, config.num_uavs, config.reward.too_far)
+    running = np.zeros(n, bool)
     owners = [-1] * n
     policies: list[Policy] = [policy] * n
     results: dict[int, EpisodeResult] = {}
     queue = list(enumerate(seeds))
 
     def start(b: int) -> None:
+        running[b] = bool(queue)
         if not queue:
-            meters[b] = None
             return
         owners[b], seed = queue.pop(0)
         venv.restart(b, seed)
-        meters[b] = EpisodeMeter(config.num_uavs, config.reward.too_far)
+        meter.start(b)
         if policy.stateful:
             policies[b] = copy.deepcopy(policy)
 
-    for b in range(n):
-        start(b)
-    obs = venv.observation()
-    for b, first in enumerate(meters):
-        if first is not None:
-            first.observe({key: value[b] for key, value in obs.items()})
-    act = _per_flock(policies) if policy.stateful else batched(policy)
     try:
-        while any(m is not None for m in meters):
+        for b in range(n):
+            start(b)
+        obs = venv.observation()
+        meter.observe(obs, running)
+        act = _per_flock(policies) if policy.stateful else batched(policy)
+        while running.any():
             ts = venv.step(act(obs))
-            obs, totals = ts.observation, venv.reward_term_totals()
             assert ts.reward is not None  # only reset() returns None
-            restarted = False
-            for b, meter in enumerate(meters):
-                if meter is None:
-                    continue
-                meter.step({key: value[b] for key, value in obs.items()}, ts.reward[b],
-                           totals[b])
-                if ts.step_type[b] == dm_env.StepType.LAST:
+            obs = ts.observation
+            meter.step(obs, ts.reward, venv.reward_term_totals(), running)
+            last = running & (ts.step_type == dm_env.StepType.LAST)
+            if last.any():
+                for b in map(int, np.flatnonzero(last)):
                     env = venv.envs[b]
-                    results[owners[b]] = meter.result(env.task.outcome(), env.task.step_count,
-                                                      seeds[owners[b]])
+                    results[owners[b]] = meter.result(b, env.task.outcome(),
+                                                      env.task.step_count, seeds[owners[b]])
                     start(b)
-                    restarted = True
-            if restarted:
                 obs = venv.observation()
-                for b, meter in enumerate(meters):
-                    if meter is not None and venv.envs[b].task.step_count == 0:
-                        meter.observe({key: value[b] for key, value in obs.items()})
+                meter.observe(obs, last & running)
     finally:
-        venv.close()
+        if own:
+            venv.close()
     return [results[i] for i in range(len(seeds))]
 
 

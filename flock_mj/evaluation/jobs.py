@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
+from collections import OrderedDict
 from typing import Any
 
 from flock_mj.env import suite
 from flock_mj.env.suite import FlockEnvironment
+from flock_mj.env.vector import FlockVectorEnv
 from flock_mj.evaluation.batched import run_episodes
 from flock_mj.evaluation.rollout import run_episode
 from flock_mj.policies import load_policy
@@ -21,6 +24,9 @@ Job = tuple[str, str, dict[str, Any], list[int]]
 """(policy spec, task name, task kwargs without "random", city seeds): one unit of work."""
 BATCH = 32
 """Flocks a worker steps together in its vector environment."""
+KEPT = 4
+"""Vector environments a process keeps between jobs (the most recently used)."""
+_kept: OrderedDict[str, FlockVectorEnv] = OrderedDict()
 
 
 def policy_task(policy: str) -> dict[str, Any]:
@@ -64,8 +70,35 @@ def run_chunk(job: Job) -> list[dict[str, Any]]:
         One `EpisodeResult` as a dict per seed, in seed order.
     """
     policy_name, task_name, task, seeds = job
-    results = run_episodes(load_policy(policy_name), task_name, task, seeds, num_envs=BATCH)
+    results = run_episodes(load_policy(policy_name), task_name, task, seeds,
+                           venv=vector_env(task_name, task, max(1, min(BATCH, len(seeds)))))
     return [dataclasses.asdict(r) for r in results]
+
+
+def vector_env(task_name: str, task: dict[str, Any], num_envs: int) -> FlockVectorEnv:
+    """A vector environment of `num_envs` flocks of the task, kept in this process for the
+    next job of the same task (building one compiles a MuJoCo model per flock, some 20 ms
+    each); the `KEPT` most recently used are kept, the others closed. A kept environment's
+    history does not reach a job: `batched.run_episodes` restarts every flock in its city."""
+    key = json.dumps([task_name, task, num_envs], sort_keys=True, default=repr)
+    venv = _kept.pop(key, None)
+    if venv is None:
+        venv = FlockVectorEnv(task_name, num_envs, {**task, "random": 0}, threads=1)
+    _kept[key] = venv
+    while len(_kept) > KEPT:
+        _kept.popitem(last=False)[1].close()
+    return venv
+
+
+def kept_environments() -> int:
+    """How many vector environments this process keeps for the next jobs."""
+    return len(_kept)
+
+
+def release_environments() -> None:
+    """Closes and forgets the vector environments this process keeps."""
+    while _kept:
+        _kept.popitem()[1].close()
 
 
 def run_chunk_single(job: Job) -> list[dict[str, Any]]:

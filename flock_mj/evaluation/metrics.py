@@ -44,16 +44,28 @@ def nearest_neighbour_distances(positions: np.ndarray, active: np.ndarray) -> np
     return d.min(axis=-1) if k else d.sum(axis=-1)
 
 
-def is_connected(positions: np.ndarray, radius: float) -> bool:
-    """Whether the proximity graph (edge at distance <= radius) of (K, 2) positions is connected."""
-    k = len(positions)
-    if k <= 1:
-        return True
-    adjacency = pairwise_distances(positions) <= radius
-    seen = np.zeros(k, bool)
-    seen[0] = True
+def connected(positions: np.ndarray, active: np.ndarray, radius: float) -> np.ndarray:
+    """(...) whether the proximity graph (edge at distance <= radius) of the active UAVs of each
+    (..., K, 2) flock is connected; True with fewer than two active UAVs.
+
+    A breadth-first search over all flocks at once, from each flock's first active UAV: a
+    frontier step adds the active UAVs within `radius` of the frontier, until no flock's
+    frontier grows (a few steps: the graph's diameter).
+    """
+    active = np.asarray(active, bool)
+    adjacency = (pairwise_distances(positions) <= radius) & active[..., None, :] \
+        & active[..., :, None]
+    first = np.argmax(active, axis=-1)
+    seen = np.zeros(active.shape, bool)
+    np.put_along_axis(seen, first[..., None], True, axis=-1)
+    seen &= active
     frontier = seen.copy()
     while frontier.any():
-        frontier = adjacency[frontier].any(axis=0) & ~seen
+        frontier = (adjacency & frontier[..., :, None]).any(axis=-2) & ~seen
         seen |= frontier
-    return bool(seen.all())
+    return np.asarray((seen == active).all(axis=-1))
+
+
+def is_connected(positions: np.ndarray, radius: float) -> bool:
+    """Whether the proximity graph (edge at distance <= radius) of (K, 2) positions is connected."""
+    return bool(connected(positions, np.ones(len(positions), bool), radius))
