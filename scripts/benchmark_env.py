@@ -4,8 +4,11 @@
         [--num-envs 64] [--only {all,step,reset}] [--resets 200] [--vmas]
 
 For each K it loads the default "navigate" city and times, interleaved in rounds: `env.step`
-(actions computed outside the timed call; resets at episode ends are not timed), and
-`mj_kinematics + mj_sensorPos` on the same compiled model, the MuJoCo work a step cannot avoid.
+(actions computed outside the timed call; resets at episode ends are not timed), the sensing a
+step does (`physics.sense()`: `mj_kinematics` and the ray kernel of `flock_mj.env.rays`, one
+`mj_multiRay` per UAV), and MuJoCo's rangefinder sensors on the same compiled model
+(`mj_kinematics + mj_sensorPos`, the definition of the distances). step/sense is env.step over
+the sensing it uses; rays/sensors the kernel's speed-up over the sensors.
 Then `load_vector` with `--num-envs` environments on two sensing threads, random actions, resets
 included (an environment whose episode ended restarts inside the timed step).
 
@@ -17,8 +20,8 @@ beside the vector env's and their ratio.
 
 The reset table (`--only reset` prints it alone): median µs of `env.reset()` and of a vector
 environment's `restart(b)` (8 environments, cycling b) over `--resets` calls each, interleaved
-in rounds; of which the sensing at the start pose (`mj_kinematics + mj_sensorPos` once more
-right after each reset, the MuJoCo work a reset cannot avoid) and drawing the city
+in rounds; of which the sensing at the start pose (`physics.sense()` once more right after
+each reset, the MuJoCo work a reset cannot avoid) and drawing the city
 (`generate_city` alone).
 """
 
@@ -54,8 +57,17 @@ def time_steps(env: FlockEnvironment, policy: Policy, ts: dm_env.TimeStep, n: in
     return total, ts
 
 
+def time_rays(env: FlockEnvironment, n: int) -> float:
+    """Seconds for `n` of the step's own sensing calls (`physics.sense`)."""
+    sense = env.physics.sense
+    t0 = time.perf_counter()
+    for _ in range(n):
+        sense()
+    return time.perf_counter() - t0
+
+
 def time_sensing(env: FlockEnvironment, n: int) -> float:
-    """Seconds for `n` bare MuJoCo sensing calls on the environment's current model."""
+    """Seconds for `n` bare MuJoCo sensor calls on the environment's current model."""
     m, d = env.physics.model.ptr, env.physics.data.ptr
     kinematics, sensor_pos = mujoco.mj_kinematics, mujoco.mj_sensorPos
     t0 = time.perf_counter()
@@ -79,21 +91,24 @@ def benchmark(num_uavs: int, steps: int, rounds: int, policy_name: str, seed: in
         reset_s.append(time.perf_counter() - t0)
     _, ts = time_steps(env, policy, ts, 50)  # warm-up: numba, caches
     time_sensing(env, 50)
-    step_s = sense_s = 0.0
+    time_rays(env, 50)
+    step_s = sense_s = rays_s = 0.0
     per_round = max(steps // rounds, 1)
-    for _ in range(rounds):  # interleaved, so that load changes hit both alike
+    for _ in range(rounds):  # interleaved, so that load changes hit all alike
         dt, ts = time_steps(env, policy, ts, per_round)
         step_s += dt
         sense_s += time_sensing(env, per_round)
+        rays_s += time_rays(env, per_round)
     n = per_round * rounds
     return {
         "K": num_uavs,
         "buildings_in_rays": len(env.physics.tall_buildings()),
         "step_us": 1e6 * step_s / n,
         "sense_us": 1e6 * sense_s / n,
+        "rays_us": 1e6 * rays_s / n,
         "step_kups": num_uavs * n / step_s / 1e3,
-        "sense_kups": num_uavs * n / sense_s / 1e3,
-        "ratio": step_s / sense_s,
+        "ratio": step_s / rays_s,
+        "speedup": sense_s / rays_s,
         "reset_ms": 1e3 * float(np.median(reset_s)),
     }
 
@@ -106,10 +121,9 @@ def benchmark_reset(num_uavs: int, resets: int, seed: int, task: str = "navigate
     venv = flock_mj.load_vector(task, 8, {"random": seed + 1000, "num_uavs": num_uavs},
                                 threads=1)
     venv.reset()
-    m, d = env.physics.model.ptr, env.physics.data.ptr
     config = env.task.config
     random = np.random.RandomState(seed + 2000)
-    kinematics, sensor_pos, clock = mujoco.mj_kinematics, mujoco.mj_sensorPos, time.perf_counter
+    sense, clock = env.physics.sense, time.perf_counter
     times: dict[str, list[float]] = {"reset": [], "restart": [], "sensing": [], "city": []}
     per_round = max(resets // 10, 1)
     for r in range(11):  # round 0 warms up (numba, caches) and is dropped
@@ -118,8 +132,7 @@ def benchmark_reset(num_uavs: int, resets: int, seed: int, task: str = "navigate
             t0 = clock()
             env.reset()
             t1 = clock()
-            kinematics(m, d)
-            sensor_pos(m, d)
+            sense()
             t2 = clock()
             if keep:
                 times["reset"].append(t1 - t0)
@@ -208,8 +221,9 @@ def main() -> None:
     if args.only != "reset":
         print(f"navigate city, {args.steps} timed steps per K, policy={args.policy}; kUps: "
               "thousand UAV-steps/s; tall N: buildings the rays test (last city)")
-        header = (f"{'K':>4} {'tall N':>7} {'env.step µs':>12} {'sensing µs':>11} "
-                  f"{'env.step kUps':>14} {'sensing kUps':>13} {'step/sense':>11} "
+        header = (f"{'K':>4} {'tall N':>7} {'env.step µs':>12} {'rays µs':>8} "
+                  f"{'sensors µs':>11} {'rays/sensors':>13} {'env.step kUps':>14} "
+                  f"{'step/sense':>11} "
                   f"{'reset ms':>9} {'vector kUps':>12}"
                   + (f" {'VMAS kUps':>10} {'vector/VMAS':>12}" if args.vmas else ""))
         print(header)
@@ -218,8 +232,9 @@ def main() -> None:
             r = benchmark(k, args.steps, args.rounds, args.policy, args.seed)
             vector = benchmark_vector(k, args.num_envs, args.steps, args.seed)
             line = (f"{r['K']:>4} {r['buildings_in_rays']:>7} {r['step_us']:>12.1f} "
-                    f"{r['sense_us']:>11.1f} {r['step_kups']:>14.1f} {r['sense_kups']:>13.1f} "
-                    f"{r['ratio']:>11.2f} {r['reset_ms']:>9.1f} {vector:>12.1f}")
+                    f"{r['rays_us']:>8.1f} {r['sense_us']:>11.1f} {r['speedup']:>12.2f}x "
+                    f"{r['step_kups']:>14.1f} {r['ratio']:>11.2f} {r['reset_ms']:>9.1f} "
+                    f"{vector:>12.1f}")
             if args.vmas:
                 theirs = benchmark_vmas(k, args.vmas_envs, args.steps, args.seed)
                 line += f" {theirs:>10.1f} {vector / theirs:>11.2f}x"

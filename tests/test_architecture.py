@@ -245,8 +245,14 @@ def test_no_module_probes_a_policy(path: Path) -> None:
     assert found == [], "declare the capability on the policy class instead"
 
 
+FOREIGN_INTEROP = frozenset({"_address"})
+"""Underscored names of other libraries that are their interface: MuJoCo's bindings give the
+mjModel/mjData pointer for C interop only as `_address` (flock_mj.env.rays)."""
+
+
 def _private_reads(path: Path) -> list[str]:
-    """`from x import _name` from flock_mj, and `obj._name` where obj is not self/cls."""
+    """`from x import _name` from flock_mj, and `obj._name` where obj is not self/cls (other
+    than FOREIGN_INTEROP)."""
     tree = ast.parse(path.read_text())
     found = []
     for node in ast.walk(tree):
@@ -254,7 +260,7 @@ def _private_reads(path: Path) -> list[str]:
             found += [f"from {node.module} import {a.name}" for a in node.names
                       if a.name.startswith("_") and not a.name.startswith("__")]
         elif isinstance(node, ast.Attribute) and node.attr.startswith("_") \
-                and not node.attr.startswith("__"):
+                and not node.attr.startswith("__") and node.attr not in FOREIGN_INTEROP:
             owner = node.value
             if not (isinstance(owner, ast.Name) and owner.id in ("self", "cls")):
                 found.append(f"line {node.lineno}: .{node.attr}")

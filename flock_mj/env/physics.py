@@ -13,7 +13,7 @@ import numba
 import numpy as np
 from dm_control.mujoco import engine
 
-from flock_mj.env import kernels
+from flock_mj.env import kernels, rays
 from flock_mj.env.buffers import FlightBuffers, FlightParams, plain
 from flock_mj.env.columns import (
     ACTION_WIDTH,
@@ -113,6 +113,12 @@ class FlockPhysics(engine.Physics):
         self._quat = d.mocap_quat[:k]
         self._state = d.userdata.reshape(k, FLIGHT_COLUMNS)
         self._ranges = d.sensordata.reshape(k, layout.uav.num_rangefinders)
+        sites = np.array([[m.site(f"uav_{u}/rf_{j}").id
+                           for j in range(layout.uav.num_rangefinders)] for u in range(k)],
+                         int).reshape(k, layout.uav.num_rangefinders)
+        self._rays = (rays.RaySensor(m, d, sites, self._ranges, layout.uav.rangefinder_range)
+                      if rays.AVAILABLE and k and layout.uav.num_rangefinders else None)
+        """The rays cast by `rays.RaySensor`; None: the rangefinder sensors (`sense`)."""
         self._controls = np.zeros((k, ACTION_WIDTH))
         self.buffers = FlightBuffers(self._pos, self._quat, self._state, np.zeros(k, np.int8),
                                      self._ranges)
@@ -185,14 +191,40 @@ class FlockPhysics(engine.Physics):
         del nstep  # Kinematic bodies: one sensing call per control step, however many sub-steps.
         kernels.advance(self.kernel_buffers, self._controls, self.episode.walls,
                         self.episode.target, self.kernel_params)
-        sense_step(self._m, self._d)
+        self.sense_step()
 
     def sense(self) -> None:
-        """Updates body poses and rangefinders at the current mocap poses (`sense`)."""
-        sense(self._m, self._d)
+        """Updates body poses and rangefinders at the current mocap poses: `rays.RaySensor`,
+        or MuJoCo's rangefinder sensors after `use_sensors()` (or where the ray kernel cannot
+        run)."""
+        if self._rays is not None:
+            self._rays()
+        else:
+            sense(self._m, self._d)
+
+    def sense_step(self) -> None:
+        """The sensing stage of a control step: `sense`, and the step counted in d.time (the
+        vector environment calls it on each flock, on its threads: neither path holds the
+        GIL)."""
+        self.sense()
+        self._d.time += self._m.opt.timestep
+
+    @property
+    def sensing(self) -> str:
+        """How the rangefinders are read: "rays" (`rays.RaySensor`) or "sensors"."""
+        return "rays" if self._rays is not None else "sensors"
+
+    def use_sensors(self) -> None:
+        """Senses with MuJoCo's rangefinder sensors (`mj_sensorPos`), the definition of the
+        distances, from now on (until the model is attached again); the reference path of the
+        tests."""
+        self._rays = None
 
     def after_reset(self) -> None:
-        sense(self.model.ptr, self.data.ptr)  # also runs before `attach`
+        if getattr(self, "_d", None) is None:  # runs before `attach` too
+            sense(self.model.ptr, self.data.ptr)
+        else:
+            self.sense()
 
     def set_uav_state(
         self, positions: np.ndarray, headings: np.ndarray, speeds: np.ndarray
@@ -258,8 +290,12 @@ class FlockPhysics(engine.Physics):
         return (self._state[:, ARRIVED_FLAG] + self._state[:, CRASHED_FLAG]) < 0.5
 
     def raw_rangefinders(self) -> np.ndarray:
-        """(K, R) MuJoCo's readings: metres, clamped at the range, -1 for a miss."""
-        return self._ranges.copy()
+        """(K, R) the rangefinders' readings in MuJoCo's convention: metres to the nearest hit
+        closer than the range, -1 for none. (MuJoCo's sensors read a hit at or beyond the
+        range as the range and the ray kernel reads it as -1, a miss (see `rays`); both are
+        given here as -1, so the read-out does not depend on which path sensed.)"""
+        r = self._ranges
+        return np.where(r >= self.layout.uav.rangefinder_range, -1.0, r)
 
     def rangefinders(self) -> np.ndarray:
         """(K, R) metres; misses read the maximum range."""
@@ -280,17 +316,11 @@ class FlockPhysics(engine.Physics):
 
 
 def sense(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-    """MuJoCo's work of one control step: body poses (mj_kinematics), then the rangefinders
-    (mj_sensorPos, which alone would read stale poses). The vector environment calls it on
-    each flock's model, on its threads (MuJoCo releases the GIL inside both calls)."""
+    """MuJoCo's work of one control step by its rangefinder sensors: body poses
+    (mj_kinematics), then the rangefinders (mj_sensorPos, which alone would read stale poses);
+    MuJoCo releases the GIL inside both calls. The reference for `rays.RaySensor`."""
     mujoco.mj_kinematics(m, d)
     mujoco.mj_sensorPos(m, d)
-
-
-def sense_step(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-    """The sensing stage of a control step: `sense`, and the step counted in d.time."""
-    sense(m, d)
-    d.time += m.opt.timestep
 
 
 _RESET_DISABLED = int(mujoco.mjtDisableBit.mjDSBL_ACTUATION | mujoco.mjtDisableBit.mjDSBL_SENSOR)

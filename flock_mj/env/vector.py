@@ -10,7 +10,7 @@ each stage of a step runs the single environment's own function on its buffers, 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
 
@@ -23,7 +23,6 @@ from flock_mj.env import kernels, suite
 from flock_mj.env.actions import Limits, validated
 from flock_mj.env.buffers import StepBuffers
 from flock_mj.env.columns import ACTION_WIDTH
-from flock_mj.env.physics import sense_step
 from flock_mj.env.task import observation
 from flock_mj.errors import ConfigError, StateError
 
@@ -91,7 +90,7 @@ class FlockVectorEnv:
         self._steps = _typed([env.task.kernel_buffers for env in self.envs])
         self._walls = _typed([p.episode.walls for p in physics])
         self._goals = _typed([p.episode.target for p in physics])
-        self._mjs = [(p.model.ptr, p.data.ptr) for p in physics]
+        self._sensors = [p.sense_step for p in physics]
         self._flight_params = physics[0].kernel_params
         self._sense_params, self._reward_params = self.envs[0].task.kernel_params
         self._limits = Limits.of(config.uav)
@@ -211,9 +210,9 @@ class FlockVectorEnv:
 
     def _sense(self, running: np.ndarray) -> None:
         if self._pool is None:
-            _sense_all(self._mjs, self._chunks[0], running)
+            _sense_all(self._sensors, self._chunks[0], running)
             return
-        futures = [self._pool.submit(_sense_all, self._mjs, c, running) for c in self._chunks]
+        futures = [self._pool.submit(_sense_all, self._sensors, c, running) for c in self._chunks]
         for f in futures:
             f.result()
 
@@ -231,11 +230,13 @@ def _typed(items: list[Any]) -> Any:
     return out
 
 
-def _sense_all(mjs: list[tuple[Any, Any]], chunk: np.ndarray, running: np.ndarray) -> None:
-    """Senses the running environments of one chunk (MuJoCo releases the GIL in each call)."""
+def _sense_all(sensors: list[Callable[[], None]], chunk: np.ndarray, running: np.ndarray
+               ) -> None:
+    """Senses the running environments of one chunk (each flock's `FlockPhysics.sense_step`,
+    which releases the GIL)."""
     for i in chunk:
         if running[i]:
-            sense_step(*mjs[i])
+            sensors[i]()
 
 
 def load_vector(task_name: str, num_envs: int, task_kwargs: Mapping[str, Any] | None = None,
