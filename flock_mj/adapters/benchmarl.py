@@ -272,7 +272,7 @@ def train(config: BenchMARLConfig, out: str | Path, resume: bool = False,
 
 def write_log(folder: Path, path: Path) -> None:
     """OUT/log.csv from BenchMARL's CSV scalars: one row per batch with the flock steps so far,
-    the mean per-UAV return of the episodes that ended in it (empty if none did) and the
+    the mean per-UAV return of the episodes that ended in it (nan if none did) and the
     seconds so far."""
     def column(name: str) -> dict[int, float]:
         files = sorted(folder.glob(f"*/*/scalars/{name}.csv"))
@@ -289,4 +289,5 @@ def write_log(folder: Path, path: Path) -> None:
         writer = csv.writer(f)
         writer.writerow(["batch", "frames", "return", "wall_s"])
         for i in sorted(frames):
-            writer.writerow([i, int(frames[i]), returns.get(i, ""), seconds.get(i, "")])
+            writer.writerow([i, int(frames[i]), returns.get(i, float("nan")),
+                             seconds.get(i, float("nan"))])
