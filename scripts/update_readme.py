@@ -31,6 +31,8 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "ppo-b10": ("docs/results/ppo_b10.md",),
     "masac-curves": ("docs/results/masac_curves.md",),
     "masac-b1": ("docs/results/masac_b1.md",),
+    "benchmarl-curves": ("docs/results/benchmarl_curves.md",),
+    "benchmarl-b1": ("docs/results/benchmarl_b1.md",),
 }
 """Section -> the tables it shows; several tables are merged under the first one's header."""
 VERBATIM: dict[str, str] = {
@@ -44,6 +46,8 @@ VERBATIM: dict[str, str] = {
     "seeds-ippo-b1": "docs/results/seeds_ippo_b1.md",
     "seeds-masac-b1": "docs/results/seeds_masac_b1.md",
     "study-learners": "docs/results/study_learners/learners.md",
+    "seeds-benchmarl-mappo-b1": "docs/results/seeds_benchmarl_mappo_b1.md",
+    "seeds-benchmarl-ippo-b1": "docs/results/seeds_benchmarl_ippo_b1.md",
 }
 """Section -> a report shown whole (its tables and their headings), its "## " title dropped."""
 START = re.compile(r"^<!-- ([A-Za-z0-9_-]+):start -->$", re.M)
