@@ -74,3 +74,10 @@ def test_bad_site_layouts_are_refused() -> None:
     m, d = env.physics.model.ptr, env.physics.data.ptr
     with pytest.raises(ValueError, match="consecutive"):
         rays.RaySensor(m, d, np.array([[0, 2, 4]]), np.zeros((1, 3)), 100.0)
+    first = m.site("uav_0/rf_0").id
+    hull = m.site("uav_0/hull").id  # on the body, but not at the rangefinders' point
+    nose = m.site("uav_0/nose").id
+    assert nose == hull + 1
+    with pytest.raises(ValueError, match="one point"):
+        rays.RaySensor(m, d, np.array([[hull, nose]]), np.zeros((1, 2)), 100.0)
+    rays.RaySensor(m, d, np.array([[first, first + 1]]), np.zeros((1, 2)), 100.0)

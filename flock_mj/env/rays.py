@@ -94,6 +94,11 @@ class RaySensor:
         if site_ids.ndim != 2 or (site_ids.shape[1] > 1
                                   and not (np.diff(site_ids, axis=1) == 1).all()):
             raise ValueError("each UAV's rangefinder sites must have consecutive ids")
+        offsets = model.site_pos[site_ids]  # (K, R, 3) in each UAV's body frame
+        if not (offsets == offsets[:, :1]).all() or \
+                not (model.site_bodyid[site_ids] == model.site_bodyid[site_ids[:, :1]]).all():
+            raise ValueError("each UAV's rangefinder sites must sit at one point of one body: "
+                             "mj_multiRay casts all of a UAV's rays from one point")
         r = site_ids.shape[1]
         self._args: tuple[Any, ...] = (
             model._address, data._address, data.site_xpos, data.site_xmat,
