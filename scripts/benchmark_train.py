@@ -1,6 +1,7 @@
 """Training speed, side by side in one run (one thread, batch 64 unless told otherwise).
 
-- update: ms per DDPG update (sampling included) of flock_mj's Flocking-DDPG, Stable-Baselines3's
+- update: ms per DDPG update (sampling included) of flock_mj's Flocking-DDPG (also with the actor's
+  half not forked onto a second thread, and not compiled by TorchScript), Stable-Baselines3's
   DDPG `train()` on the same sizes (17-300-400-2; SB3 joins the action at the critic's input)
   and a plain eager PyTorch DDPG of the paper's networks (`agent.reference.PlainDDPG`);
 - adam: one Adam step on the same flat (127,001,) parameter (the critic's size, weight decay
@@ -28,12 +29,12 @@ import numpy as np
 import torch
 from benchmarks import interleaved
 
-from flock_mj.agent import presets, swarm
+from flock_mj.agent import presets, swarm, update
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
-from flock_mj.agent.ddpg import FlockingDDPG
+from flock_mj.agent.ddpg import FlockingDDPG, UpdateInfo
 from flock_mj.agent.reference import PlainDDPG, eager_swarm_update
-from flock_mj.agent.replay import ReplayBuffer
+from flock_mj.agent.replay import Batch, ReplayBuffer
 from flock_mj.agent.training import Trainer, train_config
 
 SECTIONS = ("update", "adam", "step", "swarm")
@@ -76,12 +77,23 @@ def sb3_update(cfg: DDPGConfig, replay: ReplayBuffer) -> Callable[[], object]:
     return lambda: model.train(gradient_steps=1, batch_size=cfg.batch_size)
 
 
+class UncompiledDDPG(FlockingDDPG):
+    """Flocking-DDPG with `agent.update.gradients` run by the Python interpreter."""
+
+    def gradients(self, batch: Batch) -> UpdateInfo:
+        return UpdateInfo(*update.gradients(self._a, self._ag, self._c, self._cg, self._at,
+                                            self._ct, *batch, self.config.gamma, False))
+
+
 def bench_update(args: argparse.Namespace) -> None:
     cfg = DDPGConfig(batch_size=args.batch)
     replay, rng = filled_replay(cfg), np.random.default_rng(1)
-    ours, plain = FlockingDDPG(cfg), PlainDDPG(cfg)
+    ours, serial = FlockingDDPG(cfg), FlockingDDPG(cfg, parallel=False)
+    uncompiled, plain = UncompiledDDPG(cfg, parallel=False), PlainDDPG(cfg)
     fns: dict[str, Callable[[], object]] = {
         "flock_mj Flocking-DDPG": lambda: ours.update(replay.sample(args.batch, rng)),
+        "  same, not forked": lambda: serial.update(replay.sample(args.batch, rng)),
+        "  same, not compiled": lambda: uncompiled.update(replay.sample(args.batch, rng)),
         "plain eager PyTorch DDPG": lambda: plain.update(replay.sample(args.batch, rng)),
     }
     try:

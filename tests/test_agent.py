@@ -11,6 +11,8 @@ import pytest
 import torch
 from torch import nn
 
+from flock_mj.agent import networks as nets
+from flock_mj.agent import update
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG
@@ -106,6 +108,35 @@ def test_hand_written_gradients_equal_autograd():
     assert gc.abs().max() > 1e-3 and ga.abs().max() > 1e-6
     torch.testing.assert_close(agent.actor_grad, ga, rtol=1e-4, atol=1e-7)
     torch.testing.assert_close(agent.critic_grad, gc, rtol=1e-4, atol=1e-6)
+
+
+def test_forked_update_gives_the_serial_update_bit_for_bit():
+    # The actor's half on a second thread (agent.update's fork) reads what the critic's half
+    # reads and writes its own buffers, so every parameter stays equal to the bit.
+    forked = FlockingDDPG(DDPGConfig(), seed=5, parallel=True)
+    serial = FlockingDDPG(DDPGConfig(), seed=5, parallel=False)
+    start = forked.actor.clone()
+    for i in range(25):
+        batch = _batch(seed=40 + i)
+        a, b = forked.update(batch), serial.update(batch)
+        assert torch.equal(a.critic_loss, b.critic_loss) and torch.equal(a.mean_q, b.mean_q)
+    assert not torch.equal(forked.actor, start)
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        assert torch.equal(getattr(forked, name), getattr(serial, name)), name
+
+
+def test_compiled_gradients_equal_the_uncompiled_function():
+    # TorchScript hands the skinny products to BLAS with other strides: equal up to rounding.
+    agent, batch = FlockingDDPG(DDPGConfig(), seed=6), _batch(seed=7)
+    agent.gradients(batch)
+    actor_grad, critic_grad = torch.zeros_like(agent.actor), torch.zeros_like(agent.critic)
+    update.gradients(agent._a, agent.actor_layout.views(actor_grad), agent._c,
+                     nets.critic_views(agent.critic_layout, critic_grad), agent._at, agent._ct,
+                     *batch, agent.config.gamma, False)
+    assert actor_grad.abs().max() > 1e-6 and critic_grad.abs().max() > 1e-3
+    # A float32 sum of 64 products in another order: off by a few 64 x 2^-24 of its terms.
+    for got, want in ((agent.actor_grad, actor_grad), (agent.critic_grad, critic_grad)):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=64 * 2**-24 * want.abs().max())
 
 
 def test_updates_track_plain_pytorch_ddpg():

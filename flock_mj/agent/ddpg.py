@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from flock_mj.agent import networks as nets
+from flock_mj.agent import update
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.replay import Batch
@@ -28,8 +29,11 @@ class FlockingDDPG:
     tracks (the backward pass is written out), so no call needs `torch.no_grad`."""
 
     def __init__(self, config: DDPGConfig, state_size: int = 17, action_size: int = 2,
-                 seed: int = 0):
+                 seed: int = 0, parallel: bool = True):
         self.config = config
+        self.parallel = parallel
+        """Take the actor's gradient on a second thread beside the critic's (the same bits
+        either way; `agent.update`)."""
         self.state_size, self.action_size = state_size, action_size
         self.actor_layout = nets.actor_layout(state_size, config.hidden, action_size)
         self.critic_layout = nets.critic_layout(state_size, config.hidden, action_size)
@@ -85,24 +89,12 @@ class FlockingDDPG:
         return info
 
     def gradients(self, batch: Batch) -> UpdateInfo:
-        """Computes the loss gradients of both networks into their flat gradient buffers."""
+        """Computes the loss gradients of both networks into their flat gradient buffers
+        (`agent.update`: compiled, the actor's half beside the critic's when `parallel`)."""
         s, a, r, s2, not_done = batch
-        n = s.shape[0]
-        # Targets y = r + gamma Q'(s', mu'(s')); not_done = 0 for real terminations only.
-        q2 = nets.critic_forward(self._ct, s2, nets.actor_forward(self._at, s2).action).q
-        y = torch.addcmul(r, not_done, q2, value=self.config.gamma)
-        # Critic on the stored actions and on the actor's, sharing the state-only products.
-        g1, pre2 = nets.critic_state_part(self._c, s)
-        critic = nets.critic_action_part(self._c, g1, pre2, a)
-        pi = nets.actor_forward(self._a, s)
-        critic_pi = nets.critic_action_part(self._c, g1, pre2, pi.action)
-        # Actor: minimise -mean Q(s, mu(s)).
-        d_action = nets.action_gradient(self._c, critic_pi, -1.0 / n)
-        nets.actor_backward(self._a, self._ag, s, pi, d_action)
-        # Critic: minimise mean (Q(s, a) - y)^2.
-        err = critic.q - y
-        nets.critic_backward(self._c, self._cg, s, a, critic, err * (2.0 / n))
-        return UpdateInfo(err.square().mean(), -critic_pi.q.mean(), critic.q.mean())
+        return UpdateInfo(*update.compiled()(
+            self._a, self._ag, self._c, self._cg, self._at, self._ct, s, a, r, s2, not_done,
+            self.config.gamma, self.parallel))
 
     # ------------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, object]:
