@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from benchmarks import interleaved
 
-from flock_mj.agent import presets, swarm, update
+from flock_mj.agent import flush, presets, swarm, update
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG, UpdateInfo
@@ -213,7 +213,7 @@ def main() -> None:
     args = parser.parse_args()
     # Process-wide settings belong to the entry point; training applies the same ones.
     torch.set_num_threads(args.threads)
-    torch.set_flush_denormal(True)
+    flush.set_flush_denormal(True)
     for section in args.only:
         {"update": bench_update, "adam": bench_adam, "step": bench_step,
          "swarm": bench_swarm}[section](args)

@@ -11,8 +11,8 @@ import pytest
 import torch
 from torch import nn
 
+from flock_mj.agent import flush, update
 from flock_mj.agent import networks as nets
-from flock_mj.agent import update
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG
@@ -123,6 +123,29 @@ def test_forked_update_gives_the_serial_update_bit_for_bit():
     assert not torch.equal(forked.actor, start)
     for name in ("actor", "critic", "actor_target", "critic_target"):
         assert torch.equal(getattr(forked, name), getattr(serial, name)), name
+
+
+def test_forked_half_follows_the_runs_flush_to_zero():
+    # Training flushes subnormals (training.torch_settings); the forked actor half must too, or
+    # a forked run would differ from a serial one (agent.flush). States of 1e-36 make subnormal
+    # w1 gradients, so flushing changes the result.
+    b = _batch()
+    tiny = Batch(b.state * 1e-36, b.action, b.reward, b.next_state * 1e-36, b.not_done)
+    forked = {}
+    for on in (False, True):
+        grads = []
+        for parallel in (True, False):
+            agent = FlockingDDPG(DDPGConfig(), seed=3, parallel=parallel)
+            flush.set_flush_denormal(on)
+            try:
+                agent.gradients(tiny)
+            finally:
+                flush.set_flush_denormal(False)
+            grads.append(agent.actor_grad.clone())
+        assert torch.equal(grads[0], grads[1]), f"flushing {on}"
+        forked[on] = grads[0]
+    subnormal = (forked[False] != 0) & (forked[False].abs() < torch.finfo(torch.float32).tiny)
+    assert subnormal.any() and not torch.equal(forked[False], forked[True])
 
 
 def test_compiled_gradients_equal_the_uncompiled_function():

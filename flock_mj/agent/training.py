@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from flock_mj.agent import checkpoint, rundir, swarm
+from flock_mj.agent import checkpoint, flush, rundir, swarm
 from flock_mj.agent.config import (
     NEIGHBOUR_ARCHITECTURES,
     RESUMABLE_CHANGES,
@@ -44,18 +44,19 @@ LOG_FIELDS = ("episode", "num_uavs", "steps", "total_steps", "updates", "return"
 def torch_settings(threads: int) -> Iterator[None]:
     """torch's intra-op thread count and flush-to-zero of subnormals, for one run only.
 
-    Both are process-wide, so they are set here, around a run, never at import. Flushing matters:
+    Both are process state (flushing is per thread: `agent.flush` gives the update's worker
+    threads the same mode), so they are set here, around a run, never at import. Flushing matters:
     after ~12k updates 5-21% of Adam's state is subnormal, which slowed an update from 6.4 to
     7.2 ms. On exit the thread count is restored and flushing turned off again (torch cannot
     report the mode it found).
     """
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
-    torch.set_flush_denormal(True)
+    flush.set_flush_denormal(True)
     try:
         yield
     finally:
-        torch.set_flush_denormal(False)
+        flush.set_flush_denormal(False)
         torch.set_num_threads(before)
 
 

@@ -6,10 +6,12 @@ update), so the two halves share only the critic's state part and read-only weig
 disjoint buffers: the actor's half writes the actor's gradient, the critic's half the critic's.
 `torch.jit.fork` runs the actor's half on torch's inter-op pool; both halves run in compiled
 code, outside the GIL, so they truly overlap (Python threads calling the same eager ops took
-turns on the GIL and gained 1.1x). Forked or not, every operation runs on the same inputs in
-the same order, so the result is the same to the bit (`tests/test_agent.py`); it differs from
-calling `gradients` uncompiled only in the last bits of two skinny products (the interpreter
-passes them to BLAS with other strides), well inside the test against autograd.
+turns on the GIL and gained 1.1x). The forked half first takes the caller's flush-to-zero
+mode (`agent.flush`; the register is per thread). Forked or not, every operation runs on the
+same inputs in the same order, so the result is the same to the bit (`tests/test_agent.py`);
+it differs from calling `gradients` uncompiled only in the last bits of the skinny products
+(the interpreter passes them to BLAS with other strides), well inside the test against
+autograd.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from collections.abc import Callable
 
 import torch
 
+from flock_mj.agent import flush
 from flock_mj.agent import networks as nets
 
 Params = dict[str, torch.Tensor]
@@ -27,6 +30,7 @@ Params = dict[str, torch.Tensor]
 def actor_half(actor: Params, actor_grad: Params, critic: Params, state: torch.Tensor,
                g1: torch.Tensor, pre2: torch.Tensor) -> torch.Tensor:
     """Writes d(-mean Q(s, mu(s)))/d(actor) into `actor_grad`; returns Q(s, mu(s)) (L, 1)."""
+    flush.match()  # on a forked thread: round as the caller does (`agent.flush`)
     pi = nets.actor_forward(actor, state)
     critic_pi = nets.critic_action_part(critic, g1, pre2, pi.action)
     d_action = nets.action_gradient(critic, critic_pi, -1.0 / state.shape[0])
