@@ -104,8 +104,9 @@ def bench_update(args: argparse.Namespace) -> None:
         for _ in range(50):
             fn()
     times = interleaved(fns, args.calls, args.rounds)
-    print(f"\nDDPG update, batch {args.batch}, {args.threads} thread(s), median of "
-          f"{args.rounds} interleaved rounds x {args.calls} updates (sampling included)")
+    print(f"\nDDPG update, batch {args.batch}, {args.threads} intra-op thread(s) (the forked "
+          f"update's actor half runs on torch's inter-op pool), median of {args.rounds} "
+          f"interleaved rounds x {args.calls} updates (sampling included)")
     ours_s = times["flock_mj Flocking-DDPG"]
     for name, t in times.items():
         print(f"  {name:32s} {t * 1e3:7.3f} ms/update  ({t / ours_s:4.2f}x flock_mj)")
