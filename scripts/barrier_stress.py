@@ -19,7 +19,7 @@ from flock_mj.baselines.controllers import RandomController
 from flock_mj.safety.barrier import BarrierFilter
 
 UAV = tb.UAV
-tot = {}
+tot: dict[str, list[float]] = {}
 
 
 def add(name, raw, filt, runs):

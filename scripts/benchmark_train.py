@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import tempfile
 import time
 from collections.abc import Callable
@@ -49,6 +50,12 @@ def filled_replay(cfg: DDPGConfig, seed: int = 0) -> ReplayBuffer:
                rng.uniform(-1, 1, (n, 2)).astype(np.float32), rng.normal(0, 5, n),
                rng.uniform(-1, 1, (n, 17)).astype(np.float32), rng.random(n) < 0.01)
     return replay
+
+
+def sampled(update: Callable[[Batch], object], replay: ReplayBuffer, batch: int,
+            rng: np.random.Generator) -> Callable[[], object]:
+    """One update on a fresh sample of `batch` rows, as a call with no arguments."""
+    return lambda: update(replay.sample(batch, rng))
 
 
 def sb3_update(cfg: DDPGConfig, replay: ReplayBuffer) -> Callable[[], object]:
@@ -189,9 +196,9 @@ def bench_swarm(args: argparse.Namespace) -> None:
                 net.parameters(), lr, betas=cfg.adam_betas, eps=cfg.adam_eps,
                 weight_decay=decay, foreach=True))
         fns: dict[str, Callable[[], object]] = {
-            "SwarmDDPG.update": lambda a=ours: a.update(replay.sample(args.batch, rng)),
-            "eager_swarm_update": lambda a=eager: eager_swarm_update(
-                a, replay.sample(args.batch, rng)),
+            "SwarmDDPG.update": sampled(ours.update, replay, args.batch, rng),
+            "eager_swarm_update": sampled(functools.partial(eager_swarm_update, eager), replay,
+                                          args.batch, rng),
         }
         for fn in fns.values():
             for _ in range(20):

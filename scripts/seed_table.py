@@ -13,6 +13,7 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from flock_mj.errors import ConfigError, FlockError
 from flock_mj.evaluation.cells import Cell
@@ -34,8 +35,10 @@ def main() -> int:
                               "give one policy per seed")
         names = {f.name for f in dataclasses.fields(Cell)}
         rows = json.loads(Path(args.eval).read_text())
-        cells = [Cell(**{k: tuple(v) if isinstance(v, list) else v for k, v in row.items()
-                         if k in names}) for row in rows]
+        fields: list[dict[str, Any]] = [
+            {k: tuple(v) if isinstance(v, list) else v for k, v in row.items() if k in names}
+            for row in rows]
+        cells = [Cell(**f) for f in fields]
         by_seed = {seed: [c for c in cells if c.policy == policy]
                    for seed, policy in zip(args.seeds, args.policies, strict=True)}
         empty = [p for p, s in zip(args.policies, args.seeds, strict=True) if not by_seed[s]]

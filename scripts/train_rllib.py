@@ -62,6 +62,8 @@ def main() -> int:
                       f"{time.monotonic() - start:.0f} s", flush=True)
             saved = algo.save(str(Path(args.out).resolve()))
             algo.stop()
+        if saved.checkpoint is None:
+            raise FlockError(f"RLlib wrote no checkpoint under {args.out}")
         print(f"checkpoint: {saved.checkpoint.path}")
     except (FlockError, EnvironmentFault, ImportError) as e:
         print(f"{parser.prog}: error: {e}", file=sys.stderr)
