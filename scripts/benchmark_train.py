@@ -167,7 +167,7 @@ def bench_step(args: argparse.Namespace) -> None:
     for name, t in parts.items():
         print(f"  {name:32s} {t * 1e3:7.3f} ms")
     print(f"  {'full step (3 episodes)':32s} {step_s * 1e3:7.3f} ms; 188,593 steps (the shipped "
-          f"Protocol I run) take {188_593 * step_s / 60:.1f} min at this rate")
+          f"Protocol I run) take {188_593 * step_s / 60:.1f} min at this rate (goal: 5 min)")
 
 
 def bench_swarm(args: argparse.Namespace) -> None:
