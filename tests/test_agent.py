@@ -153,9 +153,14 @@ def test_compiled_gradients_equal_the_uncompiled_function():
     agent, batch = FlockingDDPG(DDPGConfig(), seed=6), _batch(seed=7)
     agent.gradients(batch)
     actor_grad, critic_grad = torch.zeros_like(agent.actor), torch.zeros_like(agent.critic)
-    update.gradients(agent._a, agent.actor_layout.views(actor_grad), agent._c,
-                     nets.critic_views(agent.critic_layout, critic_grad), agent._at, agent._ct,
-                     *batch, agent.config.gamma, False)
+    a_views = agent.actor_layout.views
+
+    def c_views(flat: torch.Tensor) -> dict[str, torch.Tensor]:
+        return nets.critic_views(agent.critic_layout, flat)
+
+    update.gradients(a_views(agent.actor), a_views(actor_grad), c_views(agent.critic),
+                     c_views(critic_grad), a_views(agent.actor_target),
+                     c_views(agent.critic_target), *batch, agent.config.gamma, False)
     assert actor_grad.abs().max() > 1e-6 and critic_grad.abs().max() > 1e-3
     # A float32 sum of 64 products in another order: off by a few 64 x 2^-24 of its terms.
     for got, want in ((agent.actor_grad, actor_grad), (agent.critic_grad, critic_grad)):
