@@ -8,7 +8,6 @@ chosen its GL backend.
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from flock_mj.errors import (
@@ -22,6 +21,7 @@ from flock_mj.errors import (
 if TYPE_CHECKING:
     from flock_mj.env.suite import ALL_TASKS, FlockEnvironment, load
     from flock_mj.env.vector import FlockVectorEnv, load_vector
+    from flock_mj.policy_api import Policy
 
 _LAZY = {"ALL_TASKS": "flock_mj.env.suite", "FlockEnvironment": "flock_mj.env.suite",
          "load": "flock_mj.env.suite", "FlockVectorEnv": "flock_mj.env.vector",
@@ -50,7 +50,7 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'flock_mj' has no attribute {name!r}")
 
 
-def load_policy(spec: str, **kwargs: Any) -> Callable[[Mapping[str, Any]], Any]:
+def load_policy(spec: str, **kwargs: Any) -> Policy:
     """Loads a policy by name or checkpoint path; see `flock_mj.policies.load_policy`."""
     from flock_mj.policies import load_policy as _load
 

@@ -98,10 +98,10 @@ def bench_update(args: argparse.Namespace) -> None:
     ours, serial = FlockingDDPG(cfg), FlockingDDPG(cfg, parallel=False)
     uncompiled, plain = UncompiledDDPG(cfg, parallel=False), PlainDDPG(cfg)
     fns: dict[str, Callable[[], object]] = {
-        "flock_mj Flocking-DDPG": lambda: ours.update(replay.sample(args.batch, rng)),
-        "  same, not forked": lambda: serial.update(replay.sample(args.batch, rng)),
-        "  same, not compiled": lambda: uncompiled.update(replay.sample(args.batch, rng)),
-        "plain eager PyTorch DDPG": lambda: plain.update(replay.sample(args.batch, rng)),
+        "flock_mj Flocking-DDPG": sampled(ours.update, replay, args.batch, rng),
+        "  same, not forked": sampled(serial.update, replay, args.batch, rng),
+        "  same, not compiled": sampled(uncompiled.update, replay, args.batch, rng),
+        "plain eager PyTorch DDPG": sampled(plain.update, replay, args.batch, rng),
     }
     try:
         fns["Stable-Baselines3 DDPG train()"] = sb3_update(cfg, replay)
@@ -157,7 +157,7 @@ def bench_step(args: argparse.Namespace) -> None:
         "env.step (K=3)": env_step, "noisy inference": lambda: trainer.explore(x),
         "store (3 rows)": lambda: replay.add(*rows),
         "sample (64 rows)": lambda: replay.sample(args.batch, rng),
-        "update": lambda: agent.update(replay.sample(args.batch, rng)),
+        "update": sampled(agent.update, replay, args.batch, rng),
     }, args.calls, args.rounds)
     steps, start = trainer.total_steps, time.perf_counter()
     for _ in range(3):

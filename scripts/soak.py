@@ -15,7 +15,6 @@ import time
 
 import flock_mj
 from flock_mj.evaluation.rollout import run_episode
-from flock_mj.policies import load_policy
 
 
 def rss_mib() -> float:
@@ -35,7 +34,7 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=1_000)
     args = parser.parse_args()
     env = flock_mj.load("navigate", {"num_uavs": args.num_uavs, "random": 0})
-    policy = load_policy(args.policy)
+    policy = flock_mj.load_policy(args.policy)
     reports = []
     t0 = time.perf_counter()
     for episode in range(1, args.episodes + 1):
