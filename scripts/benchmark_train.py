@@ -89,7 +89,8 @@ class UncompiledDDPG(FlockingDDPG):
 
     def gradients(self, batch: Batch) -> UpdateInfo:
         return UpdateInfo(*update.gradients(self._a, self._ag, self._c, self._cg, self._at,
-                                            self._ct, *batch, self.config.gamma, False))
+                                            self._ct, *batch, self.config.gamma, False,
+                                            torch.get_num_threads()))
 
 
 def bench_update(args: argparse.Namespace) -> None:

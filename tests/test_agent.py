@@ -126,24 +126,33 @@ def test_forked_update_gives_the_serial_update_bit_for_bit():
 
 
 def test_forked_half_follows_the_runs_flush_to_zero():
-    # Training flushes subnormals (training.torch_settings); the forked actor half must too, or
-    # a forked run would differ from a serial one (agent.flush). States of 1e-36 make subnormal
-    # w1 gradients, so flushing changes the result.
+    # Training flushes subnormals at one intra-op thread (training.torch_settings); the forked
+    # actor half must too, or a forked run would differ from a serial one (agent.flush). States
+    # of 1e-36 make subnormal w1 gradients, so flushing changes the result. A first fork at 2
+    # threads, flushing off, starts the pool thread as an earlier caller would: with 2 OpenMP
+    # threads whose helpers never flush (without `match`'s thread count this failed).
     b = _batch()
     tiny = Batch(b.state * 1e-36, b.action, b.reward, b.next_state * 1e-36, b.not_done)
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
     forked = {}
-    for on in (False, True):
-        grads = []
-        for parallel in (True, False):
-            agent = FlockingDDPG(DDPGConfig(), seed=3, parallel=parallel)
-            flush.set_flush_denormal(on)
-            try:
-                agent.gradients(tiny)
-            finally:
-                flush.set_flush_denormal(False)
-            grads.append(agent.actor_grad.clone())
-        assert torch.equal(grads[0], grads[1]), f"flushing {on}"
-        forked[on] = grads[0]
+    try:
+        FlockingDDPG(DDPGConfig(), seed=3, parallel=True).gradients(tiny)
+        torch.set_num_threads(1)
+        for on in (False, True):
+            grads = []
+            for parallel in (True, False):
+                agent = FlockingDDPG(DDPGConfig(), seed=3, parallel=parallel)
+                flush.set_flush_denormal(on)
+                try:
+                    agent.gradients(tiny)
+                finally:
+                    flush.set_flush_denormal(False)
+                grads.append(agent.actor_grad.clone())
+            assert torch.equal(grads[0], grads[1]), f"flushing {on}"
+            forked[on] = grads[0]
+    finally:
+        torch.set_num_threads(before)
     subnormal = (forked[False] != 0) & (forked[False].abs() < torch.finfo(torch.float32).tiny)
     assert subnormal.any() and not torch.equal(forked[False], forked[True])
 
@@ -160,7 +169,8 @@ def test_compiled_gradients_equal_the_uncompiled_function():
 
     update.gradients(a_views(agent.actor), a_views(actor_grad), c_views(agent.critic),
                      c_views(critic_grad), a_views(agent.actor_target),
-                     c_views(agent.critic_target), *batch, agent.config.gamma, False)
+                     c_views(agent.critic_target), *batch, agent.config.gamma, False,
+                     torch.get_num_threads())
     assert actor_grad.abs().max() > 1e-6 and critic_grad.abs().max() > 1e-3
     # A float32 sum of 64 products in another order: off by a few 64 x 2^-24 of its terms.
     for got, want in ((agent.actor_grad, actor_grad), (agent.critic_grad, critic_grad)):

@@ -94,7 +94,7 @@ class FlockingDDPG:
         s, a, r, s2, not_done = batch
         return UpdateInfo(*update.compiled()(
             self._a, self._ag, self._c, self._cg, self._at, self._ct, s, a, r, s2, not_done,
-            self.config.gamma, self.parallel))
+            self.config.gamma, self.parallel, torch.get_num_threads()))
 
     # ------------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, object]:

@@ -7,8 +7,9 @@ disjoint buffers: the actor's half writes the actor's gradient, the critic's hal
 `torch.jit.fork` runs the actor's half on torch's inter-op pool; both halves run in compiled
 code, outside the GIL, so they truly overlap (Python threads calling the same eager ops took
 turns on the GIL and gained 1.1x). The forked half first takes the caller's flush-to-zero
-mode (`agent.flush`; the register is per thread). Forked or not, every operation runs on the
-same inputs in the same order, so the result is the same to the bit (`tests/test_agent.py`);
+mode and intra-op thread count (`agent.flush`; both are per thread). Forked or not, every
+operation runs on the same inputs in the same order, so the result is the same to the bit
+(`tests/test_agent.py`, at one intra-op thread);
 it differs from calling `gradients` uncompiled only in the last bits of the skinny products
 (the interpreter passes them to BLAS with other strides), well inside the test against
 autograd.
@@ -28,9 +29,10 @@ Params = dict[str, torch.Tensor]
 
 
 def actor_half(actor: Params, actor_grad: Params, critic: Params, state: torch.Tensor,
-               g1: torch.Tensor, pre2: torch.Tensor) -> torch.Tensor:
-    """Writes d(-mean Q(s, mu(s)))/d(actor) into `actor_grad`; returns Q(s, mu(s)) (L, 1)."""
-    flush.match()  # on a forked thread: round as the caller does (`agent.flush`)
+               g1: torch.Tensor, pre2: torch.Tensor, threads: int) -> torch.Tensor:
+    """Writes d(-mean Q(s, mu(s)))/d(actor) into `actor_grad`; returns Q(s, mu(s)) (L, 1).
+    `threads`: the caller's intra-op thread count."""
+    flush.match(threads)  # on a forked thread: round as the caller does (`agent.flush`)
     pi = nets.actor_forward(actor, state)
     critic_pi = nets.critic_action_part(critic, g1, pre2, pi.action)
     d_action = nets.action_gradient(critic, critic_pi, -1.0 / state.shape[0])
@@ -57,19 +59,21 @@ def critic_half(critic: Params, critic_grad: Params, actor_target: Params,
 def gradients(actor: Params, actor_grad: Params, critic: Params, critic_grad: Params,
               actor_target: Params, critic_target: Params, state: torch.Tensor,
               action: torch.Tensor, reward: torch.Tensor, next_state: torch.Tensor,
-              not_done: torch.Tensor, gamma: float, parallel: bool
+              not_done: torch.Tensor, gamma: float, parallel: bool, threads: int
               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Both networks' loss gradients into their buffers; returns (critic loss, actor loss,
-    mean Q) as 0-d tensors. `parallel`: fork the actor's half beside the critic's."""
+    mean Q) as 0-d tensors. `parallel`: fork the actor's half beside the critic's; `threads`:
+    the caller's `torch.get_num_threads()`, which the forked half takes (`agent.flush`)."""
     # The critic's state part is shared by Q(s, a) and Q(s, mu(s)).
     g1, pre2 = nets.critic_state_part(critic, state)
     if parallel:
-        future = torch.jit.fork(actor_half, actor, actor_grad, critic, state, g1, pre2)
+        future = torch.jit.fork(actor_half, actor, actor_grad, critic, state, g1, pre2,
+                                threads)
         err, q = critic_half(critic, critic_grad, actor_target, critic_target, state, action,
                              reward, next_state, not_done, g1, pre2, gamma)
         q_pi = torch.jit.wait(future)
     else:
-        q_pi = actor_half(actor, actor_grad, critic, state, g1, pre2)
+        q_pi = actor_half(actor, actor_grad, critic, state, g1, pre2, threads)
         err, q = critic_half(critic, critic_grad, actor_target, critic_target, state, action,
                              reward, next_state, not_done, g1, pre2, gamma)
     return err.square().mean(), -q_pi.mean(), q.mean()
