@@ -10,8 +10,10 @@
 - step: the training step and its parts at K = 3 (environment, noisy inference, storing,
   sampling, update);
 - swarm: ms per update of the large-flock learner (`--preset swarm_shielded`'s networks, deep
-  sets and attention): `SwarmDDPG.update` against the update as first written
-  (`agent.reference.eager_swarm_update`, per-network calls and torch's foreach Adam).
+  sets and attention): `SwarmDDPG.update` (compiled by TorchScript) against the same update
+  not compiled (`agent.reference.uncompiled_swarm_update`, the same bits) and the update as
+  first written (`agent.reference.eager_swarm_update`, per-network calls and torch's foreach
+  Adam).
 
 SB3 is a benchmark-only extra: `pip install -e .[sb3]`. Example:
     python scripts/benchmark_train.py --only update adam --rounds 9
@@ -34,7 +36,7 @@ from flock_mj.agent import flush, presets, swarm, update
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG, UpdateInfo
-from flock_mj.agent.reference import PlainDDPG, eager_swarm_update
+from flock_mj.agent.reference import PlainDDPG, eager_swarm_update, uncompiled_swarm_update
 from flock_mj.agent.replay import Batch, ReplayBuffer
 from flock_mj.agent.training import Trainer, train_config
 
@@ -188,6 +190,7 @@ def bench_swarm(args: argparse.Namespace) -> None:
     for architecture in ("deepsets", "attention"):
         cfg = dataclasses.replace(base, architecture=architecture, batch_size=args.batch)
         ours = swarm.SwarmDDPG(cfg, state, slots, seed=0)
+        uncompiled = swarm.SwarmDDPG(cfg, state, slots, seed=0)
         eager = swarm.SwarmDDPG(cfg, state, slots, seed=0)
         for name in ("actor", "critic"):  # the update as first written used foreach Adam
             net = getattr(eager, f"{name}_net")
@@ -198,6 +201,8 @@ def bench_swarm(args: argparse.Namespace) -> None:
                 weight_decay=decay, foreach=True))
         fns: dict[str, Callable[[], object]] = {
             "SwarmDDPG.update": sampled(ours.update, replay, args.batch, rng),
+            "uncompiled_swarm_update": sampled(
+                functools.partial(uncompiled_swarm_update, uncompiled), replay, args.batch, rng),
             "eager_swarm_update": sampled(functools.partial(eager_swarm_update, eager), replay,
                                           args.batch, rng),
         }
@@ -207,7 +212,7 @@ def bench_swarm(args: argparse.Namespace) -> None:
         times = interleaved(fns, args.calls, args.rounds)
         ours_s = times["SwarmDDPG.update"]
         for name, t in times.items():
-            print(f"  {architecture:9s} {name:22s} {t * 1e3:7.3f} ms/update  "
+            print(f"  {architecture:9s} {name:24s} {t * 1e3:7.3f} ms/update  "
                   f"({t / ours_s:4.2f}x SwarmDDPG.update)")
 
 

@@ -1,6 +1,7 @@
 """Oracles: a plain eager-PyTorch DDPG of the same networks (the gradient oracle of the tests and
 a benchmark baseline), and the large-flock learner's update as first written
-(`eager_swarm_update`, the oracle of `SwarmDDPG.update`).
+(`eager_swarm_update`, the oracle of `SwarmDDPG.update`) and before it was compiled
+(`uncompiled_swarm_update`, which gives its bits).
 """
 
 from __future__ import annotations
@@ -129,5 +130,37 @@ def eager_swarm_update(agent: swarm.SwarmDDPG, batch: Batch) -> None:
     with torch.no_grad():
         for net, target in ((agent.actor_net, agent.actor_target),
                             (agent.critic_net, agent.critic_target)):
+            for t, p in zip(target.parameters(), net.parameters(), strict=True):
+                t.lerp_(p, cfg.tau)
+
+
+def uncompiled_swarm_update(agent: swarm.SwarmDDPG, batch: Batch) -> None:
+    """`SwarmDDPG.update` before it was compiled (`agent.swarm_update`), in eager PyTorch: the
+    critic encodes the states once for Q(s, a) and Q(s, mu(s)); with the smoothness term the
+    actor runs once on s and s' stacked; `backward` into `.grad`; a per-parameter soft update.
+    Same operations in the same order as the compiled update, so the same bits."""
+    cfg = agent.config
+    s, a, r, s2, not_done = batch
+    n = s.shape[0]
+    r, not_done = r.reshape(-1), not_done.reshape(-1)
+    critic, actor = agent.critic_net, agent.actor_net
+    with torch.no_grad():
+        y = r + cfg.gamma * not_done * agent.critic_target(s2, agent.actor_target(s2))
+    encoded = critic.encoder(s)
+    q = critic.head(torch.cat([encoded, a], dim=1)).squeeze(1)
+    agent.critic_opt.zero_grad(set_to_none=True)
+    (q - y).square().mean().backward()
+    smooth = cfg.smoothness > 0
+    mu_all = actor(torch.cat([s, s2]) if smooth else s)
+    mu = mu_all[:n]
+    actor_loss = -critic.head(torch.cat([encoded.detach(), mu], dim=1)).squeeze(1).mean()
+    if smooth:
+        actor_loss = actor_loss + cfg.smoothness * (mu - mu_all[n:]).square().sum(1).mean()
+    agent.actor_opt.zero_grad(set_to_none=True)
+    actor_loss.backward(inputs=list(actor.parameters()))
+    agent.critic_opt.step()
+    agent.actor_opt.step()
+    with torch.no_grad():
+        for net, target in ((actor, agent.actor_target), (critic, agent.critic_target)):
             for t, p in zip(target.parameters(), net.parameters(), strict=True):
                 t.lerp_(p, cfg.tau)

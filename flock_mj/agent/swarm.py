@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from flock_mj.agent import swarm_update
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import UpdateInfo
 from flock_mj.agent.replay import Batch
@@ -44,12 +45,15 @@ def slot_encoder(embed: int) -> nn.Sequential:
                          nn.ReLU())
 
 
-def split_input(x: torch.Tensor, state_size: int, num_neighbours: int
+def split_input(x: torch.Tensor, state_size: int, num_neighbours: int,
+                slot_size: int = NEIGHBOUR_SIZE
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(N, S + 6k) agent inputs -> own state (N, S), slots (N, k, 5), slot masks (N, k)."""
+    """(N, S + 6k) agent inputs -> own state (N, S), slots (N, k, 5), slot masks (N, k).
+    `slot_size` is an argument so that TorchScript, which reads no module globals, compiles
+    it (`agent.swarm_update`)."""
     s, k = state_size, num_neighbours
-    slots = x[:, s:s + k * NEIGHBOUR_SIZE].reshape(-1, k, NEIGHBOUR_SIZE)
-    return x[:, :s], slots, x[:, s + k * NEIGHBOUR_SIZE:]
+    slots = x[:, s:s + k * slot_size].reshape(-1, k, slot_size)
+    return x[:, :s], slots, x[:, s + k * slot_size:]
 
 
 class SetEncoder(nn.Module):
@@ -173,6 +177,7 @@ class SwarmDDPG:
                                            betas=config.adam_betas, eps=config.adam_eps,
                                            weight_decay=config.critic_weight_decay,
                                            fused=True)
+        self._gradients: torch.jit.ScriptModule | None = None
 
     @property
     def actor(self) -> torch.Tensor:
@@ -187,39 +192,33 @@ class SwarmDDPG:
     def update(self, batch: Batch) -> UpdateInfo:
         """One gradient step of critic and actor, then the soft target updates (Table 1).
 
-        The arithmetic of `reference.eager_swarm_update`, in fewer calls: the critic encodes
-        the states once for Q(s, a) and Q(s, mu(s)); with the smoothness term the actor runs
-        once on s and s' stacked; one fused Adam kernel per network.
+        The arithmetic of `reference.eager_swarm_update`, in fewer calls and compiled
+        (`agent.swarm_update`): the critic encodes the states once for Q(s, a) and Q(s, mu(s));
+        with the smoothness term the actor runs once on s and s' stacked; one fused Adam
+        kernel per network. It gives the bits of `reference.uncompiled_swarm_update`.
         """
-        s, a, r, s2, not_done = batch
-        n = s.shape[0]
-        r, not_done = r.reshape(-1), not_done.reshape(-1)  # (n,) like the critic's output
-        critic, actor = self.critic_net, self.actor_net
-        with torch.no_grad():
-            y = r + self.config.gamma * not_done * self.critic_target(s2, self.actor_target(s2))
-        encoded = critic.encoder(s)
-        q = critic.head(torch.cat([encoded, a], dim=1)).squeeze(1)
-        critic_loss = (q - y).square().mean()
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        smooth = self.config.smoothness > 0
-        mu_all = actor(torch.cat([s, s2]) if smooth else s)
-        mu = mu_all[:n]
-        # The actor's gradient reaches no critic weight (backward below takes the actor's
-        # parameters only), so the state encoding is shared detached.
-        q_pi = critic.head(torch.cat([encoded.detach(), mu], dim=1)).squeeze(1)
-        actor_loss = -q_pi.mean()
-        if smooth:  # CAPS's temporal term: consecutive actions stay close
-            actor_loss = actor_loss + self.config.smoothness * (
-                mu - mu_all[n:]).square().sum(1).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward(inputs=self._actor_params)
+        if self._gradients is None:  # compiled on first use: an agent that only acts skips it
+            self._gradients = swarm_update.compiled(
+                self.actor_net, self.critic_net.encoder, self.critic_net.head, self.actor_target,
+                self.critic_target, self.config.gamma, self.config.smoothness)
+        with torch.jit.optimized_execution(False):  # see `swarm_update.compiled`
+            critic_loss, actor_loss, mean_q, critic_grads, actor_grads = self._gradients(
+                *batch, self._actor_params, self._critic_params)
+        for params, grads in ((self._critic_params, critic_grads),
+                              (self._actor_params, actor_grads)):
+            for p, g in zip(params, grads, strict=True):
+                p.grad = g
         self.critic_opt.step()
         self.actor_opt.step()
         with torch.no_grad():
             for target, live in zip(self._target_params, self._live_params, strict=True):
                 target.lerp_(live, self.config.tau)
-        return UpdateInfo(critic_loss.detach(), actor_loss.detach(), q.detach().mean())
+        return UpdateInfo(critic_loss, actor_loss, mean_q)
+
+    def __getstate__(self) -> dict[str, object]:
+        """A copy (copy.deepcopy, pickle) compiles its own step over its own networks: the
+        compiled module holds these networks' tensors."""
+        return {**self.__dict__, "_gradients": None}
 
     def state_dict(self) -> dict[str, object]:
         return {"actor_net": self.actor_net.state_dict(),

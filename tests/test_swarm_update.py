@@ -1,0 +1,101 @@
+"""The compiled large-flock update (`agent.swarm_update`) against the same update in eager
+PyTorch (`reference.uncompiled_swarm_update`): the same operations in the same order, so the
+same bits; and the compiled step follows the agent's own tensors through copies and loads."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from flock_mj.agent.config import DDPGConfig
+from flock_mj.agent.reference import uncompiled_swarm_update
+from flock_mj.agent.replay import Batch
+from flock_mj.agent.swarm import SwarmDDPG, input_size
+
+K = 4
+CONFIG = DDPGConfig(architecture="deepsets", hidden=(32, 24), embed_size=8, attention_heads=2,
+                    actor_lr=1e-3, critic_lr=1e-3)
+
+
+def _batch(seed: int, n: int = 32) -> Batch:
+    rng = np.random.default_rng(seed)
+
+    def inputs() -> torch.Tensor:
+        x = rng.uniform(-1, 1, (n, input_size(17, K))).astype(np.float32)
+        x[:, 17 + 5 * K:] = rng.random((n, K)) < 0.7
+        return torch.from_numpy(x)
+
+    s, s2 = inputs(), inputs()
+    a = torch.from_numpy(rng.uniform(-1, 1, (n, 2)).astype(np.float32))
+    r = torch.from_numpy(rng.normal(size=(n, 1)).astype(np.float32))
+    nd = torch.from_numpy((rng.random((n, 1)) < 0.8).astype(np.float32))
+    return Batch(s, a, r, s2, nd)
+
+
+def _tensors(agent: SwarmDDPG) -> list[torch.Tensor]:
+    """Every parameter of the four networks and both optimisers' moments."""
+    out = [p.detach() for name in ("actor_net", "critic_net", "actor_target", "critic_target")
+           for p in getattr(agent, name).parameters()]
+    for opt in (agent.actor_opt, agent.critic_opt):
+        for state in opt.state.values():
+            out += [state["exp_avg"], state["exp_avg_sq"]]
+    return out
+
+
+@pytest.mark.parametrize("architecture", ["deepsets", "attention"])
+@pytest.mark.parametrize("smoothness", [0.0, 0.5])
+def test_the_compiled_update_gives_the_bits_of_the_eager_one(architecture: str,
+                                                              smoothness: float) -> None:
+    cfg = dataclasses.replace(CONFIG, architecture=architecture, smoothness=smoothness)
+    agent = SwarmDDPG(cfg, 17, K, seed=3)
+    eager, start = copy.deepcopy(agent), copy.deepcopy(agent)
+    for step in range(4):
+        batch = _batch(step)
+        info = agent.update(batch)
+        uncompiled_swarm_update(eager, batch)
+    ours, theirs = _tensors(agent), _tensors(eager)
+    assert len(ours) == len(theirs) == 4 * len(list(agent.actor_net.parameters())) + 2 * len(
+        list(agent.critic_net.parameters())) + 2 * len(list(agent.actor_net.parameters()))
+    for a, b in zip(ours, theirs, strict=True):
+        assert torch.equal(a, b)
+    # Every live and target tensor moved, but the actor's attention key bias: it adds the
+    # same q . b to every slot's score, which the softmax ignores (its gradient is 0; the
+    # critic's moves by weight decay).
+    still = [f"{name}.{p_name}" for name in ("actor_net", "critic_net", "actor_target",
+                                             "critic_target")
+             for (p_name, p), p0 in zip(getattr(agent, name).named_parameters(),
+                                        getattr(start, name).parameters(), strict=True)
+             if torch.equal(p, p0)]
+    assert still == ([] if architecture == "deepsets" else
+                     ["actor_net.encoder.key.bias", "actor_target.encoder.key.bias"])
+    assert all(t.ndim == 0 and torch.isfinite(t) for t in info)
+
+
+def test_a_copy_updates_its_own_networks_only() -> None:
+    agent = SwarmDDPG(CONFIG, 17, K, seed=4)
+    agent.update(_batch(0))  # compiles the step over agent's networks
+    before = [t.clone() for t in _tensors(agent)]
+    twin = copy.deepcopy(agent)
+    twin.update(_batch(1))
+    for a, b in zip(_tensors(agent), before, strict=True):
+        assert torch.equal(a, b)  # the original did not move
+    agent.update(_batch(1))
+    for a, b in zip(_tensors(agent), _tensors(twin), strict=True):
+        assert torch.equal(a, b)  # and the copy moved as the original then did
+
+
+def test_a_loaded_state_is_what_the_compiled_step_trains() -> None:
+    source = SwarmDDPG(CONFIG, 17, K, seed=5)
+    for step in range(2):
+        source.update(_batch(step))
+    agent = SwarmDDPG(CONFIG, 17, K, seed=6)
+    agent.update(_batch(9))  # compiled before the load
+    agent.load_state_dict(copy.deepcopy(source.state_dict()))
+    agent.update(_batch(2))
+    source.update(_batch(2))
+    for a, b in zip(_tensors(agent), _tensors(source), strict=True):
+        assert torch.equal(a, b)
