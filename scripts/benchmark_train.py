@@ -13,7 +13,10 @@
   sets and attention): `SwarmDDPG.update` (compiled by TorchScript) against the same update
   not compiled (`agent.reference.uncompiled_swarm_update`, the same bits) and the update as
   first written (`agent.reference.eager_swarm_update`, per-network calls and torch's foreach
-  Adam).
+  Adam);
+- swarm-step: whole large-flock training steps at K = 20 (`swarm_shielded`, its filter on),
+  with `SwarmDDPG.update` and with the uncompiled update (the same bits, so the same
+  episodes).
 
 SB3 is a benchmark-only extra: `pip install -e .[sb3]`. Example:
     python scripts/benchmark_train.py --only update adam --rounds 9
@@ -40,7 +43,7 @@ from flock_mj.agent.reference import PlainDDPG, eager_swarm_update, uncompiled_s
 from flock_mj.agent.replay import Batch, ReplayBuffer
 from flock_mj.agent.training import Trainer, train_config
 
-SECTIONS = ("update", "adam", "step", "swarm")
+SECTIONS = ("update", "adam", "step", "swarm", "swarm-step")
 
 
 def filled_replay(cfg: DDPGConfig, seed: int = 0) -> ReplayBuffer:
@@ -216,6 +219,47 @@ def bench_swarm(args: argparse.Namespace) -> None:
                   f"({t / ours_s:4.2f}x SwarmDDPG.update)")
 
 
+class UncompiledSwarmDDPG(swarm.SwarmDDPG):
+    """`SwarmDDPG` whose update runs in eager PyTorch (`reference.uncompiled_swarm_update`)."""
+
+    def update(self, batch: Batch) -> UpdateInfo:
+        return uncompiled_swarm_update(self, batch)
+
+
+def bench_swarm_step(args: argparse.Namespace) -> None:
+    """Whole training steps at K = 20 of `swarm_shielded` (filter, noisy actor, flock step,
+    update): two trainers of one seed, one per update. The updates give the same bits, so the
+    two run the same episodes, which the section checks."""
+    values = presets.merged(presets.preset("swarm_shielded"), {
+        "flock_sizes": (20,), "time_limit": 200, "progress": False, "tensorboard": False,
+        "agent": {"learning_starts": args.batch, "batch_size": args.batch}})
+    trainers: dict[str, Trainer] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in ("SwarmDDPG.update", "uncompiled_swarm_update"):
+            trainers[name] = Trainer(train_config({**values, "run_dir": f"{tmp}/{name}"}))
+    eager = trainers["uncompiled_swarm_update"]
+    eager.agent = UncompiledSwarmDDPG(eager.config.agent, eager.task_config.state_size,
+                                      eager.num_neighbours, seed=eager.config.seed)
+    per_step: dict[str, list[float]] = {name: [] for name in trainers}
+    rows: dict[str, list[dict[str, float]]] = {name: [] for name in trainers}
+    for round_ in range(args.rounds + 1):  # round 0 warms up (compiling) and is not timed
+        for name, trainer in trainers.items():
+            steps, start = trainer.total_steps, time.perf_counter()
+            rows[name].append(trainer.run_episode())
+            if round_:
+                per_step[name].append((time.perf_counter() - start)
+                                      / (trainer.total_steps - steps))
+    same = rows["SwarmDDPG.update"] == rows["uncompiled_swarm_update"]
+    steps = trainers["SwarmDDPG.update"].total_steps
+    print(f"\nLarge-flock training step, K = 20 (swarm_shielded, its filter on), batch "
+          f"{args.batch}, {args.threads} thread(s), one update per step, median of "
+          f"{args.rounds} interleaved episodes each ({steps} steps; same episodes: {same})")
+    ours = float(np.median(per_step["SwarmDDPG.update"]))
+    for name, times in per_step.items():
+        t = float(np.median(times))
+        print(f"  {name:24s} {t * 1e3:7.3f} ms/step  ({t / ours:4.2f}x SwarmDDPG.update)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -230,7 +274,7 @@ def main() -> None:
     flush.set_flush_denormal(True)
     for section in args.only:
         {"update": bench_update, "adam": bench_adam, "step": bench_step,
-         "swarm": bench_swarm}[section](args)
+         "swarm": bench_swarm, "swarm-step": bench_swarm_step}[section](args)
 
 
 if __name__ == "__main__":

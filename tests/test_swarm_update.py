@@ -12,9 +12,11 @@ import pytest
 import torch
 
 from flock_mj.agent.config import DDPGConfig
+from flock_mj.agent.ddpg import UpdateInfo
 from flock_mj.agent.reference import uncompiled_swarm_update
 from flock_mj.agent.replay import Batch
 from flock_mj.agent.swarm import SwarmDDPG, input_size
+from flock_mj.agent.training import Trainer, train_config
 
 K = 4
 CONFIG = DDPGConfig(architecture="deepsets", hidden=(32, 24), embed_size=8, attention_heads=2,
@@ -98,4 +100,30 @@ def test_a_loaded_state_is_what_the_compiled_step_trains() -> None:
     agent.update(_batch(2))
     source.update(_batch(2))
     for a, b in zip(_tensors(agent), _tensors(source), strict=True):
+        assert torch.equal(a, b)
+
+
+class _Uncompiled(SwarmDDPG):
+    def update(self, batch: Batch) -> UpdateInfo:
+        return uncompiled_swarm_update(self, batch)
+
+
+def test_training_with_either_update_runs_the_same_episodes(tmp_path) -> None:
+    """A shielded mixed-K run: the compiled update and the eager one give the same log rows,
+    the replay, filter and exploration noise included (what benchmark_train's swarm-step
+    section times)."""
+    values = {"episodes": 3, "time_limit": 30, "task_name": "navigate_open", "seed": 2,
+              "flock_sizes": (3, 6), "progress": False, "tensorboard": False,
+              "shield": "barrier", "task": {"num_neighbours": K},
+              "agent": {"architecture": "deepsets", "hidden": (32, 24), "embed_size": 8,
+                        "smoothness": 0.5, "learning_starts": 20, "batch_size": 16}}
+    trainers = [Trainer(train_config({**values, "run_dir": str(tmp_path / name)}))
+                for name in ("compiled", "eager")]
+    eager = trainers[1]
+    eager.agent = _Uncompiled(eager.config.agent, eager.task_config.state_size,
+                              eager.num_neighbours, seed=eager.config.seed)
+    rows = [[t.run_episode() for _ in range(3)] for t in trainers]
+    assert trainers[0].updates > 20
+    assert rows[0] == rows[1]
+    for a, b in zip(_tensors(trainers[0].agent), _tensors(eager.agent), strict=True):
         assert torch.equal(a, b)

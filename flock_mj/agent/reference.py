@@ -12,6 +12,7 @@ from torch import nn
 from flock_mj.agent import networks as nets
 from flock_mj.agent import swarm
 from flock_mj.agent.config import DDPGConfig
+from flock_mj.agent.ddpg import UpdateInfo
 from flock_mj.agent.replay import Batch
 
 
@@ -134,11 +135,12 @@ def eager_swarm_update(agent: swarm.SwarmDDPG, batch: Batch) -> None:
                 t.lerp_(p, cfg.tau)
 
 
-def uncompiled_swarm_update(agent: swarm.SwarmDDPG, batch: Batch) -> None:
+def uncompiled_swarm_update(agent: swarm.SwarmDDPG, batch: Batch) -> UpdateInfo:
     """`SwarmDDPG.update` before it was compiled (`agent.swarm_update`), in eager PyTorch: the
     critic encodes the states once for Q(s, a) and Q(s, mu(s)); with the smoothness term the
     actor runs once on s and s' stacked; `backward` into `.grad`; a per-parameter soft update.
-    Same operations in the same order as the compiled update, so the same bits."""
+    Same operations in the same order as the compiled update, so the same bits; returns what
+    `SwarmDDPG.update` returns."""
     cfg = agent.config
     s, a, r, s2, not_done = batch
     n = s.shape[0]
@@ -149,7 +151,8 @@ def uncompiled_swarm_update(agent: swarm.SwarmDDPG, batch: Batch) -> None:
     encoded = critic.encoder(s)
     q = critic.head(torch.cat([encoded, a], dim=1)).squeeze(1)
     agent.critic_opt.zero_grad(set_to_none=True)
-    (q - y).square().mean().backward()
+    critic_loss = (q - y).square().mean()
+    critic_loss.backward()
     smooth = cfg.smoothness > 0
     mu_all = actor(torch.cat([s, s2]) if smooth else s)
     mu = mu_all[:n]
@@ -164,3 +167,4 @@ def uncompiled_swarm_update(agent: swarm.SwarmDDPG, batch: Batch) -> None:
         for net, target in ((actor, agent.actor_target), (critic, agent.critic_target)):
             for t, p in zip(target.parameters(), net.parameters(), strict=True):
                 t.lerp_(p, cfg.tau)
+    return UpdateInfo(critic_loss.detach(), actor_loss.detach(), q.detach().mean())
