@@ -39,7 +39,12 @@ from flock_mj.agent import flush, presets, swarm, update
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG, UpdateInfo
-from flock_mj.agent.reference import PlainDDPG, eager_swarm_update, uncompiled_swarm_update
+from flock_mj.agent.reference import (
+    PlainDDPG,
+    UncompiledSwarmDDPG,
+    eager_swarm_update,
+    uncompiled_swarm_update,
+)
 from flock_mj.agent.replay import Batch, ReplayBuffer
 from flock_mj.agent.training import Trainer, train_config
 
@@ -217,13 +222,6 @@ def bench_swarm(args: argparse.Namespace) -> None:
         for name, t in times.items():
             print(f"  {architecture:9s} {name:24s} {t * 1e3:7.3f} ms/update  "
                   f"({t / ours_s:4.2f}x SwarmDDPG.update)")
-
-
-class UncompiledSwarmDDPG(swarm.SwarmDDPG):
-    """`SwarmDDPG` whose update runs in eager PyTorch (`reference.uncompiled_swarm_update`)."""
-
-    def update(self, batch: Batch) -> UpdateInfo:
-        return uncompiled_swarm_update(self, batch)
 
 
 def bench_swarm_step(args: argparse.Namespace) -> None:

@@ -16,6 +16,7 @@ import dm_env
 import numpy as np
 import pytest
 import torch
+from agent_helpers import swarm_batch
 from env_helpers import teleport
 
 import flock_mj
@@ -25,8 +26,7 @@ from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.policy import ActorPolicy
 from flock_mj.agent.presets import merged, preset
 from flock_mj.agent.reference import eager_swarm_update
-from flock_mj.agent.replay import Batch
-from flock_mj.agent.swarm import SwarmDDPG, agent_input, input_size
+from flock_mj.agent.swarm import SwarmDDPG, agent_input
 from flock_mj.agent.training import Trainer, shield, train, train_config
 from flock_mj.config import to_dict
 from flock_mj.env.suite import FlockEnvironment
@@ -209,24 +209,9 @@ def test_the_shield_stops_a_full_throttle_explorer_crashing(
 SWARM = DDPGConfig(architecture="deepsets", hidden=(16, 16), embed_size=8)
 
 
-def _batch(seed: int, n: int, k: int) -> Batch:
-    rng = np.random.default_rng(seed)
-
-    def inputs() -> torch.Tensor:
-        x = rng.uniform(-1, 1, (n, input_size(17, k))).astype(np.float32)
-        x[:, 17 + 5 * k:] = rng.random((n, k)) < 0.7
-        return torch.from_numpy(x)
-
-    s, s2 = inputs(), inputs()
-    a = torch.from_numpy(rng.uniform(-1, 1, (n, 2)).astype(np.float32))
-    r = torch.from_numpy(rng.normal(size=(n, 1)).astype(np.float32))
-    nd = torch.from_numpy((rng.random((n, 1)) < 0.8).astype(np.float32))
-    return Batch(s, a, r, s2, nd)
-
-
 def test_smoothness_adds_the_temporal_term_to_the_actor_loss_only() -> None:
     lam, k, n = 0.7, 3, 12
-    batch = _batch(1, n, k)
+    batch = swarm_batch(1, n, k)
     plain = SwarmDDPG(SWARM, 17, k, seed=4)
     smooth = SwarmDDPG(dataclasses.replace(SWARM, smoothness=lam), 17, k, seed=4)
     actor, critic = copy.deepcopy(plain.actor_net), copy.deepcopy(plain.critic_net)
@@ -270,7 +255,7 @@ def _updated_both_ways(cfg: DDPGConfig, k: int, steps: int, n: int, seed: int
     agent = SwarmDDPG(cfg, 17, k, seed=seed)
     eager = copy.deepcopy(agent)
     for step in range(steps):
-        batch = _batch(seed * 10 + step, n, k)
+        batch = swarm_batch(seed * 10 + step, n, k)
         agent.update(batch)
         eager_swarm_update(eager, batch)
     return agent, eager

@@ -7,15 +7,14 @@ from __future__ import annotations
 import copy
 import dataclasses
 
-import numpy as np
 import pytest
 import torch
+from agent_helpers import swarm_batch
 
 from flock_mj.agent.config import DDPGConfig
-from flock_mj.agent.ddpg import UpdateInfo
-from flock_mj.agent.reference import uncompiled_swarm_update
+from flock_mj.agent.reference import UncompiledSwarmDDPG, uncompiled_swarm_update
 from flock_mj.agent.replay import Batch
-from flock_mj.agent.swarm import SwarmDDPG, input_size
+from flock_mj.agent.swarm import SwarmDDPG
 from flock_mj.agent.training import Trainer, train_config
 
 K = 4
@@ -23,19 +22,8 @@ CONFIG = DDPGConfig(architecture="deepsets", hidden=(32, 24), embed_size=8, atte
                     actor_lr=1e-3, critic_lr=1e-3)
 
 
-def _batch(seed: int, n: int = 32) -> Batch:
-    rng = np.random.default_rng(seed)
-
-    def inputs() -> torch.Tensor:
-        x = rng.uniform(-1, 1, (n, input_size(17, K))).astype(np.float32)
-        x[:, 17 + 5 * K:] = rng.random((n, K)) < 0.7
-        return torch.from_numpy(x)
-
-    s, s2 = inputs(), inputs()
-    a = torch.from_numpy(rng.uniform(-1, 1, (n, 2)).astype(np.float32))
-    r = torch.from_numpy(rng.normal(size=(n, 1)).astype(np.float32))
-    nd = torch.from_numpy((rng.random((n, 1)) < 0.8).astype(np.float32))
-    return Batch(s, a, r, s2, nd)
+def _batch(seed: int) -> Batch:
+    return swarm_batch(seed, 32, K)
 
 
 def _tensors(agent: SwarmDDPG) -> list[torch.Tensor]:
@@ -60,8 +48,9 @@ def test_the_compiled_update_gives_the_bits_of_the_eager_one(architecture: str,
         info = agent.update(batch)
         uncompiled_swarm_update(eager, batch)
     ours, theirs = _tensors(agent), _tensors(eager)
-    assert len(ours) == len(theirs) == 4 * len(list(agent.actor_net.parameters())) + 2 * len(
-        list(agent.critic_net.parameters())) + 2 * len(list(agent.actor_net.parameters()))
+    # each network twice (live, target) and its two Adam moments
+    networks = len(list(agent.actor_net.parameters())) + len(list(agent.critic_net.parameters()))
+    assert len(ours) == len(theirs) == 4 * networks
     for a, b in zip(ours, theirs, strict=True):
         assert torch.equal(a, b)
     # Every live and target tensor moved, but the actor's attention key bias: it adds the
@@ -103,11 +92,6 @@ def test_a_loaded_state_is_what_the_compiled_step_trains() -> None:
         assert torch.equal(a, b)
 
 
-class _Uncompiled(SwarmDDPG):
-    def update(self, batch: Batch) -> UpdateInfo:
-        return uncompiled_swarm_update(self, batch)
-
-
 def test_training_with_either_update_runs_the_same_episodes(tmp_path) -> None:
     """A shielded mixed-K run: the compiled update and the eager one give the same log rows,
     the replay, filter and exploration noise included (what benchmark_train's swarm-step
@@ -120,8 +104,8 @@ def test_training_with_either_update_runs_the_same_episodes(tmp_path) -> None:
     trainers = [Trainer(train_config({**values, "run_dir": str(tmp_path / name)}))
                 for name in ("compiled", "eager")]
     eager = trainers[1]
-    eager.agent = _Uncompiled(eager.config.agent, eager.task_config.state_size,
-                              eager.num_neighbours, seed=eager.config.seed)
+    eager.agent = UncompiledSwarmDDPG(eager.config.agent, eager.task_config.state_size,
+                                      eager.num_neighbours, seed=eager.config.seed)
     rows = [[t.run_episode() for _ in range(3)] for t in trainers]
     assert trainers[0].updates > 20
     assert rows[0] == rows[1]

@@ -168,3 +168,11 @@ def uncompiled_swarm_update(agent: swarm.SwarmDDPG, batch: Batch) -> UpdateInfo:
             for t, p in zip(target.parameters(), net.parameters(), strict=True):
                 t.lerp_(p, cfg.tau)
     return UpdateInfo(critic_loss.detach(), actor_loss.detach(), q.detach().mean())
+
+
+class UncompiledSwarmDDPG(swarm.SwarmDDPG):
+    """`SwarmDDPG` whose update runs in eager PyTorch (`uncompiled_swarm_update`): the same
+    bits, so a trainer holding it runs the same episodes."""
+
+    def update(self, batch: Batch) -> UpdateInfo:
+        return uncompiled_swarm_update(self, batch)

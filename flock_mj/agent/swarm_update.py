@@ -12,8 +12,8 @@ whose gradients it takes come in as lists, as TorchScript cannot call `Module.pa
 Call it inside `torch.jit.optimized_execution(False)`: the graph optimiser replaces autograd's
 derivatives by its own from the second call on, which moved the attention networks' gradients
 by a few ulps. The actor's half on a second thread (`torch.jit.fork`, as the paper MLP's update
-does) was tried and not kept: slower for the deep-sets networks (12.6 against 11.2 ms), level
-for attention.
+does) was tried in a one-off prototype and not kept: slower for the deep-sets networks (12.6
+against 11.2 ms), level for attention.
 """
 
 from __future__ import annotations
