@@ -43,6 +43,44 @@ def test_each_environment_equals_the_single_one(num_envs, num_uavs, task, extra)
     venv.close()
 
 
+def test_inactive_environments_are_left_as_they_are() -> None:
+    """`step(actions, active)`: an active environment steps as its single environment does
+    (restarting when its episode had ended); an inactive one is not stepped nor restarted and
+    repeats its last step type with reward 0, discount 1 and the same observation."""
+    num_envs, num_uavs = 3, 3
+    env_kwargs = {"time_limit": 6}
+    venv = flock_mj.load_vector("navigate", num_envs, {"num_uavs": num_uavs, "random": 8},
+                                env_kwargs)
+    singles = [flock_mj.load("navigate", {"num_uavs": num_uavs, "random": 8 + b}, env_kwargs)
+               for b in range(num_envs)]
+    vts = venv.reset()
+    sts = [e.reset() for e in singles]
+    rng = np.random.default_rng(1)
+    skipped = paused_lasts = 0
+    for step in range(240):
+        active = rng.random(num_envs) < 0.6
+        actions = _actions(rng, num_envs, num_uavs)
+        before = vts
+        vts = venv.step(actions, active=active)
+        for b, e in enumerate(singles):
+            if active[b]:
+                sts[b] = e.step(actions[b])
+                ts = sts[b]
+                assert vts.step_type[b] == ts.step_type, (step, b)
+                if not ts.first():
+                    np.testing.assert_array_equal(vts.reward[b], ts.reward)
+                    assert vts.discount[b] == ts.discount
+            else:
+                skipped += 1
+                paused_lasts += int(before.last()[b])
+                assert vts.step_type[b] == before.step_type[b], (step, b)
+                assert (vts.reward[b] == 0).all() and vts.discount[b] == 1.0
+            for key, value in sts[b].observation.items():
+                np.testing.assert_array_equal(vts.observation[key][b], value, f"{key} {b}")
+    assert skipped > 100 and paused_lasts > 0  # inactive rows, some of them at an episode's end
+    venv.close()
+
+
 def test_bad_input_names_the_value() -> None:
     with pytest.raises(ValueError, match="num_envs = 0; allowed"):
         flock_mj.load_vector("navigate", 0)
@@ -56,4 +94,9 @@ def test_bad_input_names_the_value() -> None:
     bad[1, 0, 1] = np.nan
     with pytest.raises(flock_mj.ActionError, match=r"environments \[1\]"):
         venv.step(bad)
+    with pytest.raises(ValueError, match=r"active has dtype int64 and shape \(3,\); allowed: "
+                                         r"a bool array of shape \(3,\)"):
+        venv.step(np.zeros((3, 2, 2)), active=np.ones(3, np.int64))
+    with pytest.raises(ValueError, match=r"shape \(2,\); allowed"):
+        venv.step(np.zeros((3, 2, 2)), active=np.ones(2, bool))
     venv.close()

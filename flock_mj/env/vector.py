@@ -15,6 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
 
 import dm_env
+import numba
 import numpy as np
 from numba.typed import List
 
@@ -98,6 +99,8 @@ class FlockVectorEnv:
         self._gathered = (np.empty((b, k, 2)), np.empty((b, k)), np.empty((b, k)))
         """Scratch (B, K, 2) positions, (B, K) headings and speeds for the observation."""
         self._pending = np.ones(b, bool)
+        self._step_type = np.full(b, dm_env.StepType.LAST, np.int8)
+        """The step type each environment showed last (an inactive row repeats its own)."""
         chunks = np.array_split(np.arange(b), min(threads, b))
         self._chunks = [c for c in chunks if len(c)]
         self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
@@ -116,25 +119,33 @@ class FlockVectorEnv:
         step_type = np.full(self.num_envs, dm_env.StepType.FIRST, np.int8)
         return VectorTimeStep(step_type, None, None, self._observation())
 
-    def step(self, actions: np.ndarray) -> VectorTimeStep:
+    def step(self, actions: np.ndarray, active: np.ndarray | None = None) -> VectorTimeStep:
         """Steps every environment; one whose episode ended at the previous call starts its next
         episode instead (its row of `actions` is ignored), as dm_env does.
 
         Args:
             actions: (B, K, 2) steering (rad) and throttle, clipped like the single env's
                 (`flock_mj.env.actions.validated`).
+            active: (B,) bool, the environments to step (None: all). The others are left as
+                they are: not stepped, not sensed, and not restarted if their episode ended
+                (the next call that makes them active does). Their rows of `actions` are
+                ignored and their rows of the time step repeat their last step type, with
+                reward 0, discount 1 and their observation unchanged. Evaluation passes the
+                flocks that still have an episode to fly, so that idle flocks cost nothing.
 
         Raises:
             ActionError (a ValueError): wrong shape, not numeric, or not finite (names the env).
+            ConfigError (a ValueError): `active` is not a (B,) bool array.
             StateError (a ValueError): the environment was closed.
         """
         self._check_open("step")
         controls = validated(actions, (self.num_envs, self.num_uavs, ACTION_WIDTH), self._limits,
                              "actions")
-        restart = self._pending.copy()
+        stepped = self._active(active)
+        restart = self._pending & stepped
         for i in np.flatnonzero(restart):
             self._reset_one(int(i))
-        running = ~restart
+        running = stepped & ~restart
         kernels.advance_batch(self._flights, controls, self._walls, self._goals, running,
                               self._flight_params)
         self._sense(running)
@@ -143,9 +154,11 @@ class FlockVectorEnv:
         record = self._buf.record
         terminated = running & ~record.active.any(axis=1)
         truncated = running & ~terminated & (record.steps[:, 0] >= self._limit)
-        self._pending = terminated | truncated
+        self._pending = (terminated | truncated) | (self._pending & ~stepped)
         step_type = np.where(restart, dm_env.StepType.FIRST, dm_env.StepType.MID).astype(np.int8)
-        step_type[self._pending] = dm_env.StepType.LAST
+        step_type[terminated | truncated] = dm_env.StepType.LAST
+        step_type[~stepped] = self._step_type[~stepped]
+        self._step_type = step_type.copy()
         reward = np.where(running[:, None], self._buf.scored.reward, 0.0)
         discount = np.where(terminated, 0.0, 1.0)
         return VectorTimeStep(step_type, reward, discount, self._observation())
@@ -199,14 +212,24 @@ class FlockVectorEnv:
             raise StateError(f"{call}() on a closed FlockVectorEnv: close() stopped its sensing "
                              "threads; build a new one with flock_mj.load_vector(...)")
 
+    def _active(self, active: np.ndarray | None) -> np.ndarray:
+        if active is None:
+            return np.ones(self.num_envs, bool)
+        mask = np.asarray(active)
+        if mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+            raise ConfigError(f"active has dtype {mask.dtype} and shape {mask.shape}; allowed: "
+                              f"a bool array of shape ({self.num_envs},)")
+        return mask
+
     def _reset_one(self, i: int) -> None:
         env = self.envs[i]
         env.reset()
         episode = env.physics.episode
-        self._walls[i] = episode.walls
-        self._goals[i] = episode.target
+        _put(self._walls, i, episode.walls)
+        _put(self._goals, i, episode.target)
         self._targets[i] = episode.target
         self._pending[i] = False
+        self._step_type[i] = dm_env.StepType.FIRST
 
     def _sense(self, running: np.ndarray) -> None:
         if self._pool is None:
@@ -223,11 +246,32 @@ class FlockVectorEnv:
 
 
 def _typed(items: list[Any]) -> Any:
-    """A numba typed list of `items` (arrays, or `plain` records)."""
-    out = List()
-    for item in items:
-        out.append(item)
+    """A numba typed list of `items` (arrays, or `plain` records), built by the cached
+    functions below: `List.append` called from Python compiles on every process start (1-2.5 s
+    per item type, some 5 s per evaluation worker); compiled once and cached, the same list
+    takes some 30 ms to build in a new process."""
+    out = _list_of(items[0])
+    for item in items[1:]:
+        _append(out, item)
     return out
+
+
+@numba.njit(cache=True)
+def _list_of(item):  # pragma: no cover - compiled
+    out = List()
+    out.append(item)
+    return out
+
+
+@numba.njit(cache=True)
+def _append(items, item):  # pragma: no cover - compiled
+    items.append(item)
+
+
+@numba.njit(cache=True)
+def _put(items, i, item):  # pragma: no cover - compiled
+    """`items[i] = item`, compiled (see `_typed`)."""
+    items[i] = item
 
 
 def _sense_all(sensors: list[Callable[[], None]], chunk: np.ndarray, running: np.ndarray

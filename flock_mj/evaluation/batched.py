@@ -16,6 +16,9 @@ from flock_mj.policy_api import Observation, Policy
 
 BatchPolicy = Callable[[Observation], np.ndarray]
 """policy(batched observation (B, K, ...)) -> (B, K, 2) actions."""
+FlockPolicy = Callable[[Observation, np.ndarray], np.ndarray]
+"""policy(batched observation (B, K, ...), indices of the flocks to act for (N,)) -> (N, K, 2)
+actions of those flocks."""
 
 
 def batched(policy: Policy) -> BatchPolicy:
@@ -86,9 +89,12 @@ def run_episodes(policy: Policy, task_name: str, task: Mapping[str, Any], seeds:
             start(b)
         obs = venv.observation()
         meter.observe(obs, running)
-        act = _per_flock(policies) if policy.stateful else batched(policy)
+        act = _per_flock(policies) if policy.stateful else _shared(batched(policy))
+        actions = np.zeros((n, config.num_uavs, 2))
         while running.any():
-            ts = venv.step(act(obs))
+            flying = np.flatnonzero(running)
+            actions[flying] = act(obs, flying)
+            ts = venv.step(actions, active=running)
             assert ts.reward is not None  # only reset() returns None
             obs = ts.observation
             meter.step(obs, ts.reward, venv.reward_term_totals(), running)
@@ -107,8 +113,18 @@ def run_episodes(policy: Policy, task_name: str, task: Mapping[str, Any], seeds:
     return [results[i] for i in range(len(seeds))]
 
 
-def _per_flock(policies: list[Policy]) -> BatchPolicy:
-    def call(obs: Observation) -> np.ndarray:
-        return np.stack([p({key: value[i] for key, value in obs.items()})
-                         for i, p in enumerate(policies)])
+def _shared(policy: BatchPolicy) -> FlockPolicy:
+    """One policy for the flocks asked: the rows of their observations only, so that flocks with
+    no episode left cost nothing (a per-UAV policy's action does not depend on the other rows
+    of its call)."""
+    def call(obs: Observation, flocks: np.ndarray) -> np.ndarray:
+        return policy({key: value[flocks] for key, value in obs.items()})
+    return call
+
+
+def _per_flock(policies: list[Policy]) -> FlockPolicy:
+    """Flock b's own copy of a stateful policy for each flock b asked."""
+    def call(obs: Observation, flocks: np.ndarray) -> np.ndarray:
+        return np.stack([policies[b]({key: value[b] for key, value in obs.items()})
+                         for b in flocks])
     return call
