@@ -13,9 +13,12 @@ culled cast reads -1, a miss. The observation maps both to the range, so the env
 observations, rewards and episodes are the same; the sensor path stays the reference in
 tests/test_env_rays.py.
 
-The kernel calls MuJoCo's C library through ctypes from numba (pointers passed as 64-bit
-integers, as the 64-bit x86 and Arm calling conventions pass them). Where the library cannot be
-found or the platform is not 64-bit, `AVAILABLE` is False and physics uses the sensors.
+The kernel calls MuJoCo's C library from numba through the functions' addresses, passed as
+arguments (pointers as 64-bit integers, as the 64-bit x86 and Arm calling conventions pass them),
+so that the compiled kernel holds no address of this process and numba caches it on disk: a
+kernel that called the ctypes functions directly compiled again in every process (1.2 s each,
+in every command, evaluation worker and test process). Where the library cannot be found or the
+platform is not 64-bit, `AVAILABLE` is False and physics uses the sensors.
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ from typing import Any
 import mujoco
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
 
 
 def _library() -> ctypes.CDLL | None:
@@ -46,33 +52,66 @@ _lib = _library()
 AVAILABLE = _lib is not None
 """Whether the ray kernel can run here (else physics senses with mj_sensorPos)."""
 
-if _lib is not None:
-    _PTR = ctypes.c_int64
-    _multi_ray = _lib.mj_multiRay
-    _multi_ray.argtypes = [_PTR, _PTR, _PTR, _PTR, _PTR, ctypes.c_bool, ctypes.c_int, _PTR,
-                           _PTR, _PTR, ctypes.c_int, ctypes.c_double]
-    _multi_ray.restype = None
-    _kinematics = _lib.mj_kinematics
-    _kinematics.argtypes = [_PTR, _PTR]
-    _kinematics.restype = None
+_ADDRESSES = (0, 0) if _lib is None else (
+    ctypes.cast(_lib.mj_multiRay, ctypes.c_void_p).value or 0,
+    ctypes.cast(_lib.mj_kinematics, ctypes.c_void_p).value or 0)
+"""The addresses of `mj_multiRay` and `mj_kinematics` in this process (0: not found)."""
 
-    @numba.njit(nogil=True)
-    def _sense(m: int, d: int, site_xpos: np.ndarray, site_xmat: np.ndarray,
-               starts: np.ndarray, bodies: np.ndarray, vec: np.ndarray, geomid: np.ndarray,
-               dist: np.ndarray, out: np.ndarray, cutoff: float) -> None:  # pragma: no cover
-        _kinematics(m, d)
-        r = out.shape[1]
-        for u in range(out.shape[0]):
-            s = starts[u]
-            for j in range(r):
-                vec[3 * j] = site_xmat[s + j, 2]
-                vec[3 * j + 1] = site_xmat[s + j, 5]
-                vec[3 * j + 2] = site_xmat[s + j, 8]
-            _multi_ray(m, d, site_xpos[s].ctypes.data, vec.ctypes.data, 0, True, bodies[u],
-                       geomid.ctypes.data, dist.ctypes.data, 0, r, cutoff)
-            for j in range(r):
-                x = dist[j]
-                out[u, j] = -1.0 if x < 0.0 else min(x, cutoff)
+
+@intrinsic
+def _kinematics_at(typingctx, address, m, d):
+    """Calls `void mj_kinematics(const mjModel*, mjData*)` at `address` (int64 arguments)."""
+    def codegen(context, builder, signature, args):
+        i64 = ir.IntType(64)
+        fn = builder.inttoptr(args[0], ir.FunctionType(ir.VoidType(), [i64, i64]).as_pointer())
+        builder.call(fn, [args[1], args[2]])
+    return types.void(address, m, d), codegen
+
+
+@intrinsic
+def _multi_ray_at(typingctx, address, m, d, pnt, vec, static, body, geomid, dist, nray,
+                  cutoff):
+    """Calls `mj_multiRay(m, d, pnt, vec, geomgroup=NULL, flg_static, bodyexclude, geomid,
+    dist, normal=NULL, nray, cutoff)` at `address`: pointers as int64, `static` a bool, `body`
+    and `nray` ints."""
+    def codegen(context, builder, signature, args):
+        i64, i32 = ir.IntType(64), ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i64, i64, i64, i64, i64, i32, i32, i64, i64,
+                                               i64, i32, ir.DoubleType()])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        tys = signature.args
+
+        def cast(i: int, to: types.Type) -> Any:
+            return context.cast(builder, args[i], tys[i], to)
+
+        null = ir.Constant(i64, 0)
+        # mjtByte flg_static: an unsigned char, passed zero-extended as C compilers pass it.
+        builder.call(fn, [args[1], args[2], args[3], args[4], null, cast(5, types.uint32),
+                          cast(6, types.int32), args[7], args[8], null, cast(9, types.int32),
+                          cast(10, types.float64)])
+    return types.void(address, m, d, pnt, vec, static, body, geomid, dist, nray,
+                      cutoff), codegen
+
+
+@numba.njit(cache=True, nogil=True)
+def _sense(addresses, m, d, site_xpos, site_xmat, starts, bodies, vec, geomid, dist, out,
+           cutoff):  # pragma: no cover - compiled
+    """mj_kinematics, then each UAV's rays: (K, R) readings into `out`, -1 for a miss; the
+    arrays as `RaySensor` holds them, `addresses` as `_ADDRESSES`."""
+    multi_ray, kinematics = addresses
+    _kinematics_at(kinematics, m, d)  # type: ignore[call-arg]  # numba supplies typingctx
+    r = out.shape[1]
+    for u in range(out.shape[0]):
+        s = starts[u]
+        for j in range(r):
+            vec[3 * j] = site_xmat[s + j, 2]
+            vec[3 * j + 1] = site_xmat[s + j, 5]
+            vec[3 * j + 2] = site_xmat[s + j, 8]
+        _multi_ray_at(multi_ray, m, d, site_xpos[s].ctypes.data, vec.ctypes.data, True,
+                      bodies[u], geomid.ctypes.data, dist.ctypes.data, r, cutoff)
+        for j in range(r):
+            x = dist[j]
+            out[u, j] = -1.0 if x < 0.0 else min(x, cutoff)
 
 
 class RaySensor:
@@ -101,7 +140,7 @@ class RaySensor:
                              "mj_multiRay casts all of a UAV's rays from one point")
         r = site_ids.shape[1]
         self._args: tuple[Any, ...] = (
-            model._address, data._address, data.site_xpos, data.site_xmat,
+            _ADDRESSES, model._address, data._address, data.site_xpos, data.site_xmat,
             site_ids[:, 0].astype(np.int64), model.site_bodyid[site_ids[:, 0]].astype(np.int64),
             np.zeros(3 * r), np.zeros(r, np.int32), np.zeros(r), out, float(cutoff))
         self._model, self._data = model, data  # the addresses above stay valid while held
