@@ -4,6 +4,8 @@
   half not forked onto a second thread, and not compiled by TorchScript), Stable-Baselines3's
   DDPG `train()` on the same sizes (17-300-400-2; SB3 joins the action at the critic's input)
   and a plain eager PyTorch DDPG of the paper's networks (`agent.reference.PlainDDPG`);
+  the update's eight largest matrix products alone are timed beside them, the floor of an
+  update on one thread;
 - adam: one Adam step on the same flat (127,001,) parameter (the critic's size, weight decay
   1e-2): flock_mj's `FlatAdam`, `torch.optim.Adam(fused=True)` and `(foreach=True)` (the
   hand-written Adam that FlatAdam replaced is gone; its last timings are in `agent/adam.py`);
@@ -103,6 +105,27 @@ class UncompiledDDPG(FlockingDDPG):
                                             torch.get_num_threads()))
 
 
+def largest_products(cfg: DDPGConfig, batch: int) -> Callable[[], object]:
+    """The eight (L, H1) x (H1, H2)-sized matrix products of one update, alone (no other
+    work), at the update's shapes: the critic's shared state part, the actor's forward and two
+    backward products, the targets' two forward products and the critic's two backward ones
+    (`agent.update`). A floor: what one update costs with nothing but its largest products."""
+    h1, h2 = cfg.hidden
+    g = torch.Generator().manual_seed(0)
+    x, w = torch.randn(batch, h1, generator=g), torch.randn(h1, h2, generator=g)
+    xt, d = torch.randn(h1, batch, generator=g), torch.randn(batch, h2, generator=g)
+    out, grad, back = torch.empty(batch, h2), torch.empty(h1, h2), torch.empty(batch, h1)
+
+    def products() -> None:
+        for _ in range(4):  # forward: shared critic state part, actor, two targets
+            torch.mm(x, w, out=out)
+        for _ in range(2):  # weight gradients: actor w2, critic w2 (state rows)
+            torch.mm(xt, d, out=grad)
+        for _ in range(2):  # input gradients through w2: actor, critic
+            torch.mm(d, w.t(), out=back)
+    return products
+
+
 def bench_update(args: argparse.Namespace) -> None:
     cfg = DDPGConfig(batch_size=args.batch)
     replay, rng = filled_replay(cfg), np.random.default_rng(1)
@@ -113,6 +136,7 @@ def bench_update(args: argparse.Namespace) -> None:
         "  same, not forked": sampled(serial.update, replay, args.batch, rng),
         "  same, not compiled": sampled(uncompiled.update, replay, args.batch, rng),
         "plain eager PyTorch DDPG": sampled(plain.update, replay, args.batch, rng),
+        "its 8 largest products alone": largest_products(cfg, args.batch),
     }
     try:
         fns["Stable-Baselines3 DDPG train()"] = sb3_update(cfg, replay)
