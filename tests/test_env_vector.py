@@ -100,3 +100,34 @@ def test_bad_input_names_the_value() -> None:
     with pytest.raises(ValueError, match=r"shape \(2,\); allowed"):
         venv.step(np.zeros((3, 2, 2)), active=np.ones(2, bool))
     venv.close()
+
+
+def test_a_flock_switched_to_the_sensors_senses_with_them() -> None:
+    """The vector env casts every flock's rays in one compiled call (`rays.sense_flocks`); a
+    flock switched to MuJoCo's sensors (`physics.use_sensors()`) is sensed by them instead:
+    its raw readings are the sensors' (the range where the culled rays read -1)."""
+    kwargs = {"num_uavs": 4}
+    venv = flock_mj.load_vector("navigate", 2, {**kwargs, "random": 3})
+    singles = [flock_mj.load("navigate", {**kwargs, "random": 3 + b}) for b in range(2)]
+    venv.reset()
+    for e in singles:
+        e.reset()
+    venv.envs[1].physics.use_sensors()
+    singles[1].physics.use_sensors()
+    rays_single = flock_mj.load("navigate", {**kwargs, "random": 4})
+    rays_single.reset()
+    actions = np.zeros((2, 4, 2))
+    actions[..., 1] = 0.3
+    differ = 0
+    for _ in range(40):
+        venv.step(actions)
+        for b, e in enumerate(singles):
+            e.step(actions[b])
+            np.testing.assert_array_equal(venv.envs[b].physics.data.sensordata,
+                                          e.physics.data.sensordata)
+        rays_single.step(actions[1])
+        differ += int((rays_single.physics.data.sensordata
+                       != singles[1].physics.data.sensordata).any())
+    assert venv.envs[0].physics.sensing == "rays"
+    assert differ > 0  # the rays' and the sensors' raw readings told apart on this flight
+    venv.close()

@@ -207,6 +207,16 @@ class FlockPhysics(engine.Physics):
         vector environment calls it on each flock, on its threads: neither path holds the
         GIL)."""
         self.sense()
+        self.count_step()
+
+    @property
+    def ray_arguments(self) -> tuple[Any, ...] | None:
+        """The ray kernel's arguments for this flock (`rays.sense_flocks`); None when it senses
+        with the sensors."""
+        return None if self._rays is None else self._rays.arguments
+
+    def count_step(self) -> None:
+        """Counts a control step in d.time, as `sense_step` does after sensing."""
         self._d.time += self._m.opt.timestep
 
     @property

@@ -145,5 +145,20 @@ class RaySensor:
             np.zeros(3 * r), np.zeros(r, np.int32), np.zeros(r), out, float(cutoff))
         self._model, self._data = model, data  # the addresses above stay valid while held
 
+    @property
+    def arguments(self) -> tuple[Any, ...]:
+        """The kernel's arguments for this flock; `sense_flocks` takes a typed list of them."""
+        return self._args
+
     def __call__(self) -> None:
         _sense(*self._args)
+
+
+@numba.njit(cache=True, nogil=True)
+def sense_flocks(arguments, flocks):  # pragma: no cover - compiled
+    """`RaySensor.__call__` of each flock b in `flocks` ((N,) int64), in one compiled call:
+    `arguments` is a typed list of every flock's `RaySensor.arguments` (the vector
+    environment's sensing, without a Python call per flock)."""
+    for b in flocks:
+        a = arguments[b]
+        _sense(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11])

@@ -20,7 +20,7 @@ import numpy as np
 from numba.typed import List
 
 from flock_mj.config import check_seed
-from flock_mj.env import kernels, suite
+from flock_mj.env import kernels, rays, suite
 from flock_mj.env.actions import Limits, validated
 from flock_mj.env.buffers import StepBuffers
 from flock_mj.env.columns import ACTION_WIDTH
@@ -91,7 +91,13 @@ class FlockVectorEnv:
         self._steps = _typed([env.task.kernel_buffers for env in self.envs])
         self._walls = _typed([p.episode.walls for p in physics])
         self._goals = _typed([p.episode.target for p in physics])
+        self._physics = physics
         self._sensors = [p.sense_step for p in physics]
+        arguments = [p.ray_arguments for p in physics]
+        self._ray_arguments = (None if any(a is None for a in arguments)
+                               else _typed(arguments))
+        """Every flock's ray-kernel arguments (`rays.sense_flocks`), or None: some flock
+        senses with the sensors."""
         self._flight_params = physics[0].kernel_params
         self._sense_params, self._reward_params = self.envs[0].task.kernel_params
         self._limits = Limits.of(config.uav)
@@ -232,6 +238,20 @@ class FlockVectorEnv:
         self._step_type[i] = dm_env.StepType.FIRST
 
     def _sense(self, running: np.ndarray) -> None:
+        ray_arguments = self._ray_arguments
+        if ray_arguments is not None and all(p.sensing == "rays" for p in self._physics):
+            # One compiled call per chunk of flocks: the same kernel on the same arguments as
+            # each flock's `sense_step`, without a Python call per flock.
+            flocks = [c[running[c]] for c in self._chunks]
+            if self._pool is None:
+                rays.sense_flocks(ray_arguments, flocks[0])
+            else:
+                for f in [self._pool.submit(rays.sense_flocks, ray_arguments, c)
+                          for c in flocks]:
+                    f.result()
+            for i in np.flatnonzero(running):
+                self._physics[i].count_step()
+            return
         if self._pool is None:
             _sense_all(self._sensors, self._chunks[0], running)
             return
