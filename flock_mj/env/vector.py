@@ -4,8 +4,10 @@ MuJoCo's sensing of the B models on a thread pool (MuJoCo releases the GIL insid
 Environment b is exactly `flock_mj.load(task_name, {**task_kwargs, "random": seed + b})`: its
 task writes into slice b of shared arrays, so resets run the single environment's own code, and
 each stage of a step runs the single environment's own function on its buffers, only batched:
-`actions.validated`, `kernels.advance` (in `advance_batch`), `physics.sense_step`,
-`kernels.settle` (in `settle_batch`) and `task.observation`.
+`actions.validated`, `kernels.advance` (in `advance_batch`), the ray kernel of
+`physics.sense_step` (in `rays.sense_flocks`, one call per sensing thread; `sense_step` itself
+for a flock on the sensors), `kernels.settle` (in `settle_batch`) and `task.observation`.
+A step can leave some environments out (`step(actions, active=...)`).
 """
 
 from __future__ import annotations
