@@ -20,11 +20,14 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 
 from flock_mj.evaluation.cells import evaluate_policies
 from flock_mj.evaluation.executors import LocalExecutor, single_thread
+
+R = TypeVar("R")
 
 
 def main() -> None:
@@ -42,16 +45,15 @@ def main() -> None:
     times: dict[str, list[float]] = {}
     cells: dict[str, list] = {}
 
-    def timed(name: str, run: Callable[[], object]) -> None:
+    def timed(name: str, run: Callable[[], R]) -> R:
         t0 = time.perf_counter()
         result = run()
         times.setdefault(name, []).append(time.perf_counter() - t0)
-        if result is not None:
-            cells[name] = result  # type: ignore[assignment]
+        return result
 
     for _ in range(args.repeats):
         for name, single in (("single env per episode", True), ("batched vector env", False)):
-            timed(name, functools.partial(
+            cells[name] = timed(name, functools.partial(
                 evaluate_policies, args.policies, args.sizes, None, args.episodes,
                 executor=LocalExecutor(args.workers, progress=False), single=single))
         if args.landed:

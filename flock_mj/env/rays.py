@@ -16,9 +16,10 @@ tests/test_env_rays.py.
 The kernel calls MuJoCo's C library from numba through the functions' addresses, passed as
 arguments (pointers as 64-bit integers, as the 64-bit x86 and Arm calling conventions pass them),
 so that the compiled kernel holds no address of this process and numba caches it on disk: a
-kernel that called the ctypes functions directly compiled again in every process (1.2 s each,
-in every command, evaluation worker and test process). Where the library cannot be found or the
-platform is not 64-bit, `AVAILABLE` is False and physics uses the sensors.
+kernel that called the ctypes functions directly compiled again in every process (its first
+call took 0.49 s, against 0.007 s cached, in every command, evaluation worker and test
+process). Where the library cannot be found or the platform is not 64-bit, `AVAILABLE` is False
+and physics uses the sensors.
 """
 
 from __future__ import annotations

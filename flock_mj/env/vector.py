@@ -270,7 +270,7 @@ class FlockVectorEnv:
 def _typed(items: list[Any]) -> Any:
     """A numba typed list of `items` (arrays, or `plain` records), built by the cached
     functions below: `List.append` called from Python compiles on every process start (1-2.5 s
-    per item type, some 5 s per evaluation worker); compiled once and cached, the same list
+    per item type, some 4 s per evaluation worker); compiled once and cached, the same list
     takes some 30 ms to build in a new process."""
     out = _list_of(items[0])
     for item in items[1:]:
