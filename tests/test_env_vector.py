@@ -28,6 +28,8 @@ def test_each_environment_equals_the_single_one(num_envs, num_uavs, task, extra)
     for step in range(200):
         for b, ts in enumerate(sts):
             assert vts.step_type[b] == ts.step_type, (step, b)
+            # d.time counts the control steps, as the single environment's `count_step` does
+            assert venv.envs[b].physics.time() == singles[b].physics.time(), (step, b)
             for key, value in ts.observation.items():
                 np.testing.assert_array_equal(vts.observation[key][b], value, f"{key} {b}")
             if not ts.first():

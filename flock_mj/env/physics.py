@@ -119,6 +119,7 @@ class FlockPhysics(engine.Physics):
         self._rays = (rays.RaySensor(m, d, sites, self._ranges, layout.uav.rangefinder_range)
                       if rays.AVAILABLE and k and layout.uav.num_rangefinders else None)
         """The rays cast by `rays.RaySensor`; None: the rangefinder sensors (`sense`)."""
+        _count_sensing_switch()
         self._controls = np.zeros((k, ACTION_WIDTH))
         self.buffers = FlightBuffers(self._pos, self._quat, self._state, np.zeros(k, np.int8),
                                      self._ranges)
@@ -229,6 +230,7 @@ class FlockPhysics(engine.Physics):
         distances, from now on (until the model is attached again); the reference path of the
         tests."""
         self._rays = None
+        _count_sensing_switch()
 
     def after_reset(self) -> None:
         if getattr(self, "_d", None) is None:  # runs before `attach` too
@@ -331,6 +333,21 @@ def sense(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     MuJoCo releases the GIL inside both calls. The reference for `rays.RaySensor`."""
     mujoco.mj_kinematics(m, d)
     mujoco.mj_sensorPos(m, d)
+
+
+_sensing_switches = 0
+
+
+def sensing_switches() -> int:
+    """How many times a `FlockPhysics` of this process set how it senses (`attach`,
+    `use_sensors`): a caller that read every flock's `sensing` reads them again only when this
+    changed (the vector environment, at every step, without a Python call per flock)."""
+    return _sensing_switches
+
+
+def _count_sensing_switch() -> None:
+    global _sensing_switches
+    _sensing_switches += 1
 
 
 _RESET_DISABLED = int(mujoco.mjtDisableBit.mjDSBL_ACTUATION | mujoco.mjtDisableBit.mjDSBL_SENSOR)

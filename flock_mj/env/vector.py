@@ -23,6 +23,7 @@ from numba.typed import List
 
 from flock_mj.config import check_seed
 from flock_mj.env import kernels, rays, suite
+from flock_mj.env import physics as flock_physics
 from flock_mj.env.actions import Limits, validated
 from flock_mj.env.buffers import StepBuffers
 from flock_mj.env.columns import ACTION_WIDTH
@@ -100,6 +101,11 @@ class FlockVectorEnv:
                                else _typed(arguments))
         """Every flock's ray-kernel arguments (`rays.sense_flocks`), or None: some flock
         senses with the sensors."""
+        self._on_rays = (-1, False)
+        """(`physics.sensing_switches()` when read, whether every flock senses with rays)."""
+        self._clocks = [p.data.ptr for p in physics]
+        self._timesteps = [float(p.model.ptr.opt.timestep) for p in physics]
+        """Each flock's MjData and control step: `FlockPhysics.count_step` without its call."""
         self._flight_params = physics[0].kernel_params
         self._sense_params, self._reward_params = self.envs[0].task.kernel_params
         self._limits = Limits.of(config.uav)
@@ -241,7 +247,7 @@ class FlockVectorEnv:
 
     def _sense(self, running: np.ndarray) -> None:
         ray_arguments = self._ray_arguments
-        if ray_arguments is not None and all(p.sensing == "rays" for p in self._physics):
+        if ray_arguments is not None and self._all_on_rays():
             # One compiled call per chunk of flocks: the same kernel on the same arguments as
             # each flock's `sense_step`, without a Python call per flock.
             flocks = [c[running[c]] for c in self._chunks]
@@ -251,8 +257,9 @@ class FlockVectorEnv:
                 for f in [self._pool.submit(rays.sense_flocks, ray_arguments, c)
                           for c in flocks]:
                     f.result()
-            for i in np.flatnonzero(running):
-                self._physics[i].count_step()
+            clocks, timesteps = self._clocks, self._timesteps
+            for i in np.flatnonzero(running).tolist():  # d.time, as `count_step` counts it
+                clocks[i].time += timesteps[i]
             return
         if self._pool is None:
             _sense_all(self._sensors, self._chunks[0], running)
@@ -260,6 +267,13 @@ class FlockVectorEnv:
         futures = [self._pool.submit(_sense_all, self._sensors, c, running) for c in self._chunks]
         for f in futures:
             f.result()
+
+    def _all_on_rays(self) -> bool:
+        """Whether every flock senses with the rays, read again only after a switch."""
+        switches = flock_physics.sensing_switches()
+        if self._on_rays[0] != switches:
+            self._on_rays = (switches, all(p.sensing == "rays" for p in self._physics))
+        return self._on_rays[1]
 
     def _observation(self) -> dict[str, np.ndarray]:
         position, heading, speed = self._gathered
