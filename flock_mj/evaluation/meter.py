@@ -1,5 +1,5 @@
 """Episode metrics, accumulated one step at a time for B flocks at once: `BatchMeter` keeps every
-running sum as a (B, ...) array and updates the flocks a step names in a few array operations;
+running sum as a (B, ...) array and updates the flocks a step names in one compiled call;
 `EpisodeMeter` is one flock's (B = 1), with an optional recording.
 
 Both paths of evaluation (one environment per episode, and the vector environment) measure with
@@ -15,7 +15,7 @@ import numpy as np
 
 from flock_mj.env import rewards
 from flock_mj.env.task import Outcome
-from flock_mj.evaluation import metrics
+from flock_mj.evaluation import meter_kernels
 from flock_mj.policy_api import Observation
 
 
@@ -85,6 +85,8 @@ class BatchMeter:
         self.last_speed = np.zeros((b, k))
         self.last_steer = np.full((b, k), np.nan)
         self.last_active = np.zeros((b, k), bool)
+        self._stack, self._reached = np.zeros(k, np.int64), np.zeros(k, bool)
+        """Scratch of the connectivity search."""
 
     def start(self, b: int) -> None:
         """Clears flock b's sums: its next observation opens a new episode."""
@@ -93,43 +95,17 @@ class BatchMeter:
             array[b] = 0
 
     def observe(self, obs: Observation, rows: Rows) -> None:
-        """Adds the flock state of `obs` for the flocks in `rows`."""
+        """Adds the flock state of `obs` for the flocks in `rows` (`meter_kernels.observe`:
+        the steering and speed changes of the UAVs still flying, and with two or more flying,
+        their nearest-neighbour distances and whether their proximity graph is connected)."""
         index = np.flatnonzero(rows)
         if not len(index):
             return
-        active = obs["active"][index] > 0.5
-        self._smoothness(index, obs["heading"][index], obs["speed"][index], active)
-        multi = active.sum(axis=1) >= 2
-        if multi.any():
-            index, active = index[multi], active[multi]
-            position = obs["position"][index]
-            nn = metrics.nearest_neighbour_distances(position, active)
-            self.nn_sum[index] += np.where(active, nn, 0.0).sum(axis=1)
-            self.nn_count[index] += active.sum(axis=1)
-            self.multi[index] += 1
-            self.connected[index] += metrics.connected(position, active, self.cohesion_radius)
-
-    def _smoothness(self, index: np.ndarray, heading: np.ndarray, speed: np.ndarray,
-                    active: np.ndarray) -> None:
-        """Accumulates |change of steering| and |change of speed| of the UAVs still flying.
-
-        A UAV's steering at a step is its heading change (wrapped); it enters the steering
-        change once it flew the two steps compared. A UAV that finished at this step moved, so
-        its last step counts; from then on it is left out.
-        """
-        flew = self.last_active[index] & self.has_last[index, None]
-        prev_steer = self.last_steer[index]
-        steer = np.angle(np.exp(1j * (heading - self.last_heading[index])))
-        both = flew & ~np.isnan(prev_steer)
-        d_steer = np.where(both, np.abs(steer - prev_steer), 0.0)
-        d_speed = np.where(flew, np.abs(speed - self.last_speed[index]), 0.0)
-        self.smooth[index] += np.stack([d_steer.sum(axis=1), both.sum(axis=1),
-                                        d_speed.sum(axis=1), flew.sum(axis=1)], axis=1)
-        self.last_heading[index] = heading
-        self.last_speed[index] = speed
-        self.last_steer[index] = np.where(flew, steer, np.nan)
-        self.last_active[index] = active
-        self.has_last[index] = True
+        meter_kernels.observe(
+            index, obs["active"], obs["heading"], obs["speed"], obs["position"],
+            float(self.cohesion_radius), self.nn_sum, self.nn_count, self.connected, self.multi,
+            self.smooth, self.has_last, self.last_heading, self.last_speed, self.last_steer,
+            self.last_active, self._stack, self._reached)
 
     def step(self, obs: Observation, reward: np.ndarray, term_totals: np.ndarray, rows: Rows
              ) -> None:
