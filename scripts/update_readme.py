@@ -37,6 +37,7 @@ SECTIONS: dict[str, tuple[str, ...]] = {
 """Section -> the tables it shows; several tables are merged under the first one's header."""
 VERBATIM: dict[str, str] = {
     "swarm-seeds": "docs/results/swarm_seeds.md",
+    "swarm-seeds-compiled": "docs/results/swarm_seeds_compiled.md",
     "swarm-ablation-shield": "docs/results/swarm_ablation_shield/ablation.md",
     "swarm-v1-seeds": "docs/results/swarm_v1_seeds.md",
     "seeds-p1": "docs/results/seeds_p1_mixed.md",
