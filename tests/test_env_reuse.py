@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import flock_mj
-from flock_mj.env.physics import FlockPhysics
+from flock_mj.env.mjcf import build_xml
+from flock_mj.env.physics import FlockPhysics, compiled_layout
 from flock_mj.env.suite import FlockEnvironment
 from flock_mj.env.task import Navigate
 from flock_mj.env.world import generate_city
@@ -62,6 +63,24 @@ def test_reused_model_equals_freshly_compiled_for_500_steps(num_uavs: int) -> No
         _assert_same(ts_reused, ts_fresh)
         episodes += ts_reused.first()
     assert episodes >= 2
+
+
+def test_each_physics_of_a_layout_is_its_own_copy_of_one_compile() -> None:
+    """`for_layout` without a city copies the layout's model compiled once per process: each
+    copy is the model the XML compiles to, and writing one leaves the others and the kept
+    model as they were."""
+    config = flock_mj.load("navigate", {"num_uavs": 3, "random": 2}).task.config
+    layout = config.layout()
+    a, b = FlockPhysics.for_layout(layout), FlockPhysics.for_layout(layout)
+    compiled = FlockPhysics.from_xml_string(build_xml(layout))
+    compiled.attach(layout, None)
+    assert a.model.to_bytes() == compiled.model.to_bytes()
+    city = generate_city(config.world, 3, config.arrival_radius, np.random.RandomState(4))
+    a.load_city(city, 5.0)
+    assert a.model.to_bytes() != compiled.model.to_bytes()  # the city is in a's slots
+    assert b.model.to_bytes() == compiled.model.to_bytes()
+    assert compiled_layout(layout).to_bytes() == \
+        FlockPhysics.from_xml_string(build_xml(layout)).model.to_bytes()
 
 
 def _continue_identically(a: FlockEnvironment, b: FlockEnvironment, k: int) -> None:

@@ -5,13 +5,14 @@ cities written into a model compiled once.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
 import mujoco
 import numba
 import numpy as np
-from dm_control.mujoco import engine
+from dm_control.mujoco import engine, wrapper
 
 from flock_mj.env import kernels, rays
 from flock_mj.env.buffers import FlightBuffers, FlightParams, plain
@@ -83,8 +84,12 @@ class FlockPhysics(engine.Physics):
 
     @classmethod
     def for_layout(cls, layout: ModelLayout, city: City | None = None) -> FlockPhysics:
-        """Compiles the model of `layout`, with `city` already in its XML when given."""
-        physics = cls.from_xml_string(build_xml(layout, city))
+        """The model of `layout`, with `city` already in its XML when given; without one, a
+        copy of the layout's model compiled once per process (`compiled_layout`)."""
+        if city is None:
+            physics = cls.from_model(compiled_layout(layout).copy())
+        else:
+            physics = cls.from_xml_string(build_xml(layout, city))
         physics.attach(layout, None if city is None else EpisodeGeometry.of(city, layout.uav))
         return physics
 
@@ -333,6 +338,14 @@ def sense(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     MuJoCo releases the GIL inside both calls. The reference for `rays.RaySensor`."""
     mujoco.mj_kinematics(m, d)
     mujoco.mj_sensorPos(m, d)
+
+
+@functools.lru_cache(maxsize=16)
+def compiled_layout(layout: ModelLayout) -> wrapper.MjModel:
+    """The compiled model of `layout` with every slot hidden, kept for the process: each new
+    physics takes a copy (`mj_copyModel`), not a compile of the XML. A vector env of 32 flocks
+    builds 32 physics of one layout; never attached, the kept model is never written."""
+    return wrapper.MjModel.from_xml_string(build_xml(layout))
 
 
 _sensing_switches = 0
