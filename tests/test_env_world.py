@@ -10,7 +10,7 @@ from env_helpers import make
 import flock_mj
 from flock_mj.baselines.controllers import GreedyController
 from flock_mj.env.suite import FlockEnvironment
-from flock_mj.env.world import generate_city
+from flock_mj.env.world import cluster_radius, generate_city
 
 
 def _trajectory(env: FlockEnvironment, steps: int = 40) -> list[dict[str, np.ndarray]]:
@@ -225,3 +225,29 @@ def test_city_rules_hold_over_many_seeds(num_uavs: int) -> None:
                        cluster_radius(world.reserved_flock_size, world))
         walls = np.hypot(*(b[:, :2] - centre).T) - b[:, 2]
         assert walls.min() >= reserved + world.start_clearance - world.start_jitter - 1e-9
+
+
+@pytest.mark.parametrize("num_uavs", [3, 7])
+def test_start_and_target_are_numpys_uniform_draws(num_uavs: int) -> None:
+    """Each attempt at a start centre and target takes `uniform(lo, hi, 2)` and then
+    `uniform(t_lo, t_hi, 2)` from the city's random state, the first pair far enough apart
+    wins: the cities of every seed stay the ones drawn so far, however the draws are made."""
+    config = flock_mj.load("navigate", {"num_uavs": num_uavs, "random": 0}).task.config
+    world = config.world
+    reserved = max(cluster_radius(num_uavs, world),
+                   cluster_radius(world.reserved_flock_size, world))
+    lo, hi = world.edge_margin + reserved, world.side - world.edge_margin - reserved
+    t_lo, t_hi = world.edge_margin, world.side - world.edge_margin
+    attempts = []
+    for seed in range(300):
+        random = np.random.RandomState(seed)
+        attempt, far = 0, False
+        while not far:
+            start, target = random.uniform(lo, hi, 2), random.uniform(t_lo, t_hi, 2)
+            far = bool(np.hypot(*(target - start)) >= world.min_start_target_distance)
+            attempt += 1
+        city = generate_city(world, num_uavs, config.arrival_radius,
+                             np.random.RandomState(seed))
+        np.testing.assert_array_equal(city.target, target, f"seed {seed}")
+        attempts.append(attempt)
+    assert max(attempts) > 1  # rejected pairs were met, so the state's advance is checked too
