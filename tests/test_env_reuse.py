@@ -10,7 +10,7 @@ import pytest
 
 import flock_mj
 from flock_mj.env.mjcf import build_xml
-from flock_mj.env.physics import FlockPhysics, compiled_layout
+from flock_mj.env.physics import FlockPhysics
 from flock_mj.env.suite import FlockEnvironment
 from flock_mj.env.task import Navigate
 from flock_mj.env.world import generate_city
@@ -66,7 +66,7 @@ def test_reused_model_equals_freshly_compiled_for_500_steps(num_uavs: int) -> No
 
 
 def test_each_physics_of_a_layout_is_its_own_copy_of_one_compile() -> None:
-    """`for_layout` without a city copies the layout's model compiled once per process: each
+    """`for_layout` without a city copies the layout's model, compiled once per process: each
     copy is the model the XML compiles to, and writing one leaves the others and the kept
     model as they were."""
     config = flock_mj.load("navigate", {"num_uavs": 3, "random": 2}).task.config
@@ -79,8 +79,8 @@ def test_each_physics_of_a_layout_is_its_own_copy_of_one_compile() -> None:
     a.load_city(city, 5.0)
     assert a.model.to_bytes() != compiled.model.to_bytes()  # the city is in a's slots
     assert b.model.to_bytes() == compiled.model.to_bytes()
-    assert compiled_layout(layout).to_bytes() == \
-        FlockPhysics.from_xml_string(build_xml(layout)).model.to_bytes()
+    # and the model kept for the layout was not written: a physics built after it is the XML's
+    assert FlockPhysics.for_layout(layout).model.to_bytes() == compiled.model.to_bytes()
 
 
 def _continue_identically(a: FlockEnvironment, b: FlockEnvironment, k: int) -> None:

@@ -106,22 +106,24 @@ def test_bad_input_names_the_value() -> None:
 
 def test_a_flock_switched_to_the_sensors_senses_with_them() -> None:
     """The vector env casts every flock's rays in one compiled call (`rays.sense_flocks`); a
-    flock switched to MuJoCo's sensors (`physics.use_sensors()`) is sensed by them instead:
-    its raw readings are the sensors' (the range where the culled rays read -1)."""
+    flock switched to MuJoCo's sensors (`physics.use_sensors()`), here in mid-flight after
+    the vector env has stepped on the rays, is sensed by them from then on: its raw readings
+    are the sensors' (the range where the culled rays read -1)."""
     kwargs = {"num_uavs": 4}
     venv = flock_mj.load_vector("navigate", 2, {**kwargs, "random": 3})
     singles = [flock_mj.load("navigate", {**kwargs, "random": 3 + b}) for b in range(2)]
     venv.reset()
     for e in singles:
         e.reset()
-    venv.envs[1].physics.use_sensors()
-    singles[1].physics.use_sensors()
     rays_single = flock_mj.load("navigate", {**kwargs, "random": 4})
     rays_single.reset()
     actions = np.zeros((2, 4, 2))
     actions[..., 1] = 0.3
     differ = 0
-    for _ in range(40):
+    for step in range(40):
+        if step == 3:
+            venv.envs[1].physics.use_sensors()
+            singles[1].physics.use_sensors()
         venv.step(actions)
         for b, e in enumerate(singles):
             e.step(actions[b])

@@ -230,8 +230,10 @@ def test_city_rules_hold_over_many_seeds(num_uavs: int) -> None:
 @pytest.mark.parametrize("num_uavs", [3, 7])
 def test_start_and_target_are_numpys_uniform_draws(num_uavs: int) -> None:
     """Each attempt at a start centre and target takes `uniform(lo, hi, 2)` and then
-    `uniform(t_lo, t_hi, 2)` from the city's random state, the first pair far enough apart
-    wins: the cities of every seed stay the ones drawn so far, however the draws are made."""
+    `uniform(t_lo, t_hi, 2)` from the city's random state, and the first pair far enough apart
+    wins. A guard for every seed's cities: a faster draw must give these values on every
+    CPU, and numpy computes `low + (high - low) * u` with a fused multiply-add on some (ARM),
+    so redoing that arithmetic in Python would not."""
     config = flock_mj.load("navigate", {"num_uavs": num_uavs, "random": 0}).task.config
     world = config.world
     reserved = max(cluster_radius(num_uavs, world),

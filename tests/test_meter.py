@@ -83,3 +83,15 @@ def test_a_flock_is_measured_alike_in_any_batch() -> None:
         batch.observe(o, r)
     for name in ("nn_sum", "nn_count", "multi", "connected", "smooth"):
         np.testing.assert_array_equal(getattr(alone, name)[0], getattr(batch, name)[2], name)
+
+
+def test_a_nan_position_reads_as_nan_as_in_numpy() -> None:
+    """A UAV beside a NaN neighbour has a NaN nearest distance, as numpy's min gives."""
+    flight = _flight(np.random.default_rng(3), 3, 4, 2)
+    flight[1]["position"][2, 1] = np.nan
+    meter = BatchMeter(3, 4, 50.0)
+    for o in flight:
+        meter.observe(o, np.ones(3, bool))
+    ref = _reference(flight, 50.0)
+    assert np.isnan(meter.nn_sum[2]) and np.isnan(ref["nn_sum"][2])
+    np.testing.assert_allclose(meter.nn_sum[:2], ref["nn_sum"][:2], rtol=1e-12)

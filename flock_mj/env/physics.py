@@ -85,9 +85,9 @@ class FlockPhysics(engine.Physics):
     @classmethod
     def for_layout(cls, layout: ModelLayout, city: City | None = None) -> FlockPhysics:
         """The model of `layout`, with `city` already in its XML when given; without one, a
-        copy of the layout's model compiled once per process (`compiled_layout`)."""
+        copy (`mj_copyModel`) of the layout's model, which each process compiles once."""
         if city is None:
-            physics = cls.from_model(compiled_layout(layout).copy())
+            physics = cls.from_model(_compiled_layout(layout).copy())
         else:
             physics = cls.from_xml_string(build_xml(layout, city))
         physics.attach(layout, None if city is None else EpisodeGeometry.of(city, layout.uav))
@@ -341,10 +341,10 @@ def sense(m: mujoco.MjModel, d: mujoco.MjData) -> None:
 
 
 @functools.lru_cache(maxsize=16)
-def compiled_layout(layout: ModelLayout) -> wrapper.MjModel:
-    """The compiled model of `layout` with every slot hidden, kept for the process: each new
-    physics takes a copy (`mj_copyModel`), not a compile of the XML. A vector env of 32 flocks
-    builds 32 physics of one layout; never attached, the kept model is never written."""
+def _compiled_layout(layout: ModelLayout) -> wrapper.MjModel:
+    """The compiled model of `layout` with every slot hidden, kept for the process and never
+    written: each new physics takes a copy, not a compile of the XML (a vector env of 32
+    flocks builds 32 physics of one layout; evaluation's single path, one per episode)."""
     return wrapper.MjModel.from_xml_string(build_xml(layout))
 
 

@@ -105,7 +105,9 @@ class FlockVectorEnv:
         """(`physics.sensing_switches()` when read, whether every flock senses with rays)."""
         self._clocks = [p.data.ptr for p in physics]
         self._timesteps = [float(p.model.ptr.opt.timestep) for p in physics]
-        """Each flock's MjData and control step: `FlockPhysics.count_step` without its call."""
+        """Each flock's MjData and control step, for `FlockPhysics.count_step`'s arithmetic
+        without its call; read once, like the ray arguments: a flock's physics is never
+        replaced, and its timestep is the task's."""
         self._flight_params = physics[0].kernel_params
         self._sense_params, self._reward_params = self.envs[0].task.kernel_params
         self._limits = Limits.of(config.uav)

@@ -186,16 +186,12 @@ def _start_and_target(
     random: np.random.RandomState,
 ) -> tuple[np.ndarray, np.ndarray]:
     distance = config.min_start_target_distance
-    span, t_span = hi - lo, t_hi - t_lo
     for _ in range(config.max_attempts):
-        # The draws of uniform(lo, hi, 2) and then uniform(t_lo, t_hi, 2), in one call: numpy
-        # computes each as low + (high - low) * u from the same doubles u, so these are those
-        # values to the bit, and the random state advances alike.
-        u = random.random_sample(4).tolist()
-        sx, sy = lo + span * u[0], lo + span * u[1]
-        tx, ty = t_lo + t_span * u[2], t_lo + t_span * u[3]
+        start = random.uniform(lo, hi, size=2)
+        target = random.uniform(t_lo, t_hi, size=2)
+        (sx, sy), (tx, ty) = start.tolist(), target.tolist()
         if not closer_than_py(tx - sx, ty - sy, distance):
-            return np.array([sx, sy]), np.array([tx, ty])
+            return start, target
     raise WorldError(
         f"no start/target pair at least min_start_target_distance="
         f"{config.min_start_target_distance} m apart found in {config.max_attempts} attempts"

@@ -4,10 +4,9 @@ proximity graph's connectivity), flock by flock and UAV by UAV in a fixed order.
 
 A flock's sums take the same operations in the same order whatever the other rows of the
 batch, so the single path (B = 1) and the batched path give equal metrics, episode for episode.
-The per-step numpy version (`metrics.nearest_neighbour_distances`, `metrics.connected` on the
-flocks of the step) cost some 150 µs a step at B = 32 in a dozen small array calls; this is one
-call. Its sums run left to right where numpy's are pairwise, so a metric may differ from the
-numpy version's in its last bits; every path of this library measures with this one.
+The sums run left to right (numpy's are pairwise) and the wrapping of angles uses atan2, so a
+metric can differ from the numpy definitions in `evaluation.metrics` in its last bits
+(`tests/test_meter.py` compares them); every path of this library measures with this one.
 """
 
 from __future__ import annotations
@@ -25,7 +24,7 @@ def observe(index, active, heading, speed, position, radius, nn_sum, nn_count, c
     """Adds the observation of the flocks `index` (rows of the (B, K, ...) observation arrays
     `active`, `heading`, `speed`, `position`) to their sums; see `BatchMeter` for each.
 
-    Smoothness: a UAV's steering at a step is its heading change, wrapped to (-pi, pi]; it
+    Smoothness: a UAV's steering at a step is its heading change, wrapped to [-pi, pi]; it
     enters the steering change once it flew both steps compared, and a UAV that finished at
     this step moved, so its last step counts. The neighbour metrics count observations with
     at least two flying UAVs: each flying UAV's distance to its nearest flying neighbour, and
@@ -73,7 +72,8 @@ def observe(index, active, heading, speed, position, radius, nn_sum, nn_count, c
                 if v != u and here[v]:
                     d = math.hypot(position[r, v, 0] - position[r, u, 0],
                                    position[r, v, 1] - position[r, u, 1])
-                    nearest = min(nearest, d)
+                    if d < nearest or math.isnan(d):  # a NaN stays, as in numpy's min
+                        nearest = d
             total += nearest
         nn_sum[r] += total
         nn_count[r] += flying
