@@ -72,7 +72,8 @@ def validated(action: Any, shape: tuple[int, ...], limits: Limits, subject: str 
                           f"{allowed(shape, limits)}")
     if not np.isfinite(a).all():
         raise ActionError(f"{_non_finite(a, subject)}; {allowed(shape, limits)}")
-    # np.clip's result, without its Python dispatch (2 µs of a 44-µs env.step at K = 3)
+    # np.clip's result for nonzero limits (UavConfig keeps them > 0), without its Python dispatch
+    # (some 2 µs of a 44-µs env.step at K = 3)
     return np.minimum(np.maximum(a, limits.low), limits.high)
 
 
