@@ -78,12 +78,12 @@ def observe(index, active, heading, speed, position, radius, nn_sum, nn_count, c
         nn_sum[r] += total
         nn_count[r] += flying
         multi[r] += 1
-        connected[r] += _connected(position[r], here, radius, stack, reached)
+        connected[r] += _connected(position[r], here, flying, radius, stack, reached)
 
 
 @numba.njit(cache=True, inline="always")
-def _connected(position, here, radius, stack, reached):  # pragma: no cover - compiled
-    """Whether the flying UAVs `here` of one (K, 2) flock form one graph with edges at
+def _connected(position, here, flying, radius, stack, reached):  # pragma: no cover - compiled
+    """Whether the `flying` UAVs `here` of one (K, 2) flock form one graph with edges at
     distance <= radius (each UAV is pushed on `stack` once, when first `reached`)."""
     k = here.shape[0]
     reached[:] = False
@@ -105,7 +105,4 @@ def _connected(position, here, radius, stack, reached):  # pragma: no cover - co
                 stack[top] = v
                 top += 1
                 count += 1
-    flying = 0
-    for u in range(k):
-        flying += here[u]
     return count == flying
