@@ -1,7 +1,7 @@
 """Benchmarks env.step and the vector env against MuJoCo's bare sensing call, and reset.
 
     python scripts/benchmark_env.py [--sizes 3 7 20 50] [--steps 2000] [--policy greedy]
-        [--num-envs 64] [--only {all,step,reset}] [--resets 200] [--vmas]
+        [--num-envs 64] [--only {all,step,floor,reset}] [--resets 200] [--vmas]
 
 For each K it loads the default "navigate" city and times, interleaved in rounds: `env.step`
 (actions computed outside the timed call; resets at episode ends are not timed), the sensing a
@@ -17,6 +17,12 @@ batched environments of K agents on the CPU, random actions, an episode limit of
 every finished environment reset inside the timed loop (`reset()` when all finished at once,
 `reset_at(i)` otherwise), its torch on this process's threads; it prints VMAS's UAV-steps/s
 beside the vector env's and their ratio.
+
+The floor table (`--only floor` prints it alone): the vector env of `--num-envs` flocks on one
+sensing thread, greedy actions, stepped with every flock running (a flock whose episode ended is
+restarted with `restart(b)` before the timed call, so restarts are left out), against the ray
+kernel that step runs (`rays.sense_flocks` over the same flocks, one compiled call): µs per
+flock-step of each and their ratio, the vector env's distance from its sensing floor.
 
 The reset table (`--only reset` prints it alone): median µs of `env.reset()` and of a vector
 environment's `restart(b)` (8 environments, cycling b) over `--resets` calls each, interleaved
@@ -34,9 +40,11 @@ from collections.abc import Callable, Mapping
 import dm_env
 import mujoco
 import numpy as np
+from numba.typed import List
 
 import flock_mj
 from flock_mj.baselines.controllers import GreedyController, RandomController
+from flock_mj.env import rays
 from flock_mj.env.suite import FlockEnvironment
 from flock_mj.env.world import generate_city
 
@@ -172,6 +180,57 @@ def benchmark_vector(num_uavs: int, num_envs: int, steps: int, seed: int) -> flo
     return num_uavs * num_envs * n / elapsed / 1e3
 
 
+def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed: int
+                    ) -> dict[str, float] | None:
+    """µs per flock-step of the vector env (one sensing thread, greedy actions, restarts left
+    out) and of the ray kernel it runs on the same flocks, interleaved in rounds; None where the
+    flocks sense with MuJoCo's sensors (no ray kernel here)."""
+    venv = flock_mj.load_vector("navigate", num_envs, {"random": seed, "num_uavs": num_uavs},
+                                threads=1)
+    arguments = [env.physics.ray_arguments for env in venv.envs]
+    if any(a is None for a in arguments):
+        venv.close()
+        return None
+    ray_arguments, flocks = List(arguments), np.arange(num_envs, dtype=np.int64)
+    uav = venv.config.uav
+    greedy = GreedyController(max_steer=uav.max_steer, max_throttle=uav.max_throttle)
+    clock = time.perf_counter
+    ts = venv.reset()
+
+    def steps_timed(n: int) -> float:
+        nonlocal ts
+        total = 0.0
+        for _ in range(n):
+            ended = np.flatnonzero(ts.last())
+            for b in ended.tolist():
+                venv.restart(b)
+            obs = venv.observation() if len(ended) else ts.observation
+            actions = np.stack([greedy({key: v[b] for key, v in obs.items()})
+                                for b in range(num_envs)])
+            t0 = clock()
+            ts = venv.step(actions)
+            total += clock() - t0
+        return total
+
+    def rays_timed(n: int) -> float:
+        t0 = clock()
+        for _ in range(n):
+            rays.sense_flocks(ray_arguments, flocks)
+        return clock() - t0
+
+    steps_timed(20)  # warm-up: numba, caches
+    rays_timed(20)
+    per_round = max(steps // num_envs // rounds, 2)
+    step_s = floor_s = 0.0
+    for _ in range(rounds):
+        step_s += steps_timed(per_round)
+        floor_s += rays_timed(per_round)
+    venv.close()
+    n = per_round * rounds * num_envs
+    return {"step_us": 1e6 * step_s / n, "rays_us": 1e6 * floor_s / n,
+            "ratio": step_s / floor_s}
+
+
 def benchmark_vmas(num_agents: int, num_envs: int, steps: int, seed: int) -> float:
     """Thousand agent-steps/s of VMAS's `navigation` scenario (see the module docstring)."""
     try:
@@ -211,14 +270,14 @@ def main() -> None:
     parser.add_argument("--policy", choices=["greedy", "random"], default="greedy")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--num-envs", type=int, default=64, help="vector environments")
-    parser.add_argument("--only", choices=["all", "step", "reset"], default="all",
-                        help="print only the step table or only the reset table")
+    parser.add_argument("--only", choices=["all", "step", "floor", "reset"],
+                        default="all", help="print only the step, floor or reset table")
     parser.add_argument("--resets", type=int, default=200, help="timed resets per K")
     parser.add_argument("--vmas", action="store_true",
                         help="also time VMAS's navigation scenario (256 envs) at each K")
     parser.add_argument("--vmas-envs", type=int, default=256, help="VMAS batch size")
     args = parser.parse_args()
-    if args.only != "reset":
+    if args.only in ("all", "step"):
         print(f"navigate city, {args.steps} timed steps per K, policy={args.policy}; kUps: "
               "thousand UAV-steps/s; tall N: buildings the rays test (last city)")
         header = (f"{'K':>4} {'tall N':>7} {'env.step µs':>12} {'rays µs':>8} "
@@ -239,7 +298,21 @@ def main() -> None:
                 theirs = benchmark_vmas(k, args.vmas_envs, args.steps, args.seed)
                 line += f" {theirs:>10.1f} {vector / theirs:>11.2f}x"
             print(line, flush=True)
-    if args.only != "step":
+    if args.only in ("all", "floor"):
+        print(f"\nvector env of {args.num_envs} flocks on one sensing thread against the ray "
+              "kernel its step runs (same flocks), greedy actions, restarts left out; µs per "
+              "flock-step")
+        header = f"{'K':>4} {'vector step µs':>15} {'its rays µs':>12} {'step/rays':>10}"
+        print(header)
+        print("-" * len(header))
+        for k in args.sizes:
+            f = benchmark_floor(k, args.num_envs, args.steps * 8, args.rounds, args.seed)
+            if f is None:
+                print(f"{k:>4} (no ray kernel here: the flocks sense with MuJoCo's sensors)")
+                continue
+            print(f"{k:>4} {f['step_us']:>15.2f} {f['rays_us']:>12.2f} {f['ratio']:>9.2f}x",
+                  flush=True)
+    if args.only in ("all", "reset"):
         print(f"\nnavigate city, resets: medians of {args.resets} calls per K; sensing and city "
               "are parts of a reset, timed apart")
         header = (f"{'K':>4} {'env.reset µs':>13} {'restart(b) µs':>14} {'sensing µs':>11} "

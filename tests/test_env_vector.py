@@ -105,7 +105,7 @@ def test_bad_input_names_the_value() -> None:
 
 
 def test_a_flock_switched_to_the_sensors_senses_with_them() -> None:
-    """The vector env casts every flock's rays in one compiled call (`rays.sense_flocks`); a
+    """The vector env casts every flock's rays in one compiled call (`rays.sense_steps`); a
     flock switched to MuJoCo's sensors (`physics.use_sensors()`), here in mid-flight after
     the vector env has stepped on the rays, is sensed by them from then on: its raw readings
     are the sensors' (the range where the culled rays read -1)."""

@@ -217,7 +217,7 @@ class FlockPhysics(engine.Physics):
 
     @property
     def ray_arguments(self) -> tuple[Any, ...] | None:
-        """The ray kernel's arguments for this flock (`rays.sense_flocks`); None when it senses
+        """The ray kernel's arguments for this flock (`rays.sense_steps`); None when it senses
         with the sensors."""
         return None if self._rays is None else self._rays.arguments
 

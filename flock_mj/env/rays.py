@@ -53,10 +53,16 @@ _lib = _library()
 AVAILABLE = _lib is not None
 """Whether the ray kernel can run here (else physics senses with mj_sensorPos)."""
 
-_ADDRESSES = (0, 0) if _lib is None else (
+_ADDRESSES = (0, 0, 0, 0) if _lib is None else (
     ctypes.cast(_lib.mj_multiRay, ctypes.c_void_p).value or 0,
-    ctypes.cast(_lib.mj_kinematics, ctypes.c_void_p).value or 0)
-"""The addresses of `mj_multiRay` and `mj_kinematics` in this process (0: not found)."""
+    ctypes.cast(_lib.mj_kinematics, ctypes.c_void_p).value or 0,
+    ctypes.cast(_lib.mj_getState, ctypes.c_void_p).value or 0,
+    ctypes.cast(_lib.mj_setState, ctypes.c_void_p).value or 0)
+"""The addresses of `mj_multiRay`, `mj_kinematics`, `mj_getState` and `mj_setState` in this
+process (0: not found)."""
+
+_STATE_TIME = int(mujoco.mjtState.mjSTATE_TIME)
+"""The state component that is d.time alone (`mj_getState`'s and `mj_setState`'s `sig`)."""
 
 
 @intrinsic
@@ -67,6 +73,19 @@ def _kinematics_at(typingctx, address, m, d):
         fn = builder.inttoptr(args[0], ir.FunctionType(ir.VoidType(), [i64, i64]).as_pointer())
         builder.call(fn, [args[1], args[2]])
     return types.void(address, m, d), codegen
+
+
+@intrinsic
+def _state_at(typingctx, address, m, d, state, sig):
+    """Calls `mj_getState` or `mj_setState` (`void f(const mjModel*, mjData*, mjtNum* state,
+    int sig)`) at `address`: pointers as int64, `sig` an int."""
+    def codegen(context, builder, signature, args):
+        i64, i32 = ir.IntType(64), ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i64, i64, i64, i32])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(fn, [args[1], args[2], args[3],
+                          context.cast(builder, args[4], signature.args[4], types.int32)])
+    return types.void(address, m, d, state, sig), codegen
 
 
 @intrinsic
@@ -99,7 +118,7 @@ def _sense(addresses, m, d, site_xpos, site_xmat, starts, bodies, vec, geomid, d
            cutoff):  # pragma: no cover - compiled
     """mj_kinematics, then each UAV's rays: (K, R) readings into `out`, -1 for a miss; the
     arrays as `RaySensor` holds them, `addresses` as `_ADDRESSES`."""
-    multi_ray, kinematics = addresses
+    multi_ray, kinematics = addresses[0], addresses[1]
     _kinematics_at(kinematics, m, d)  # type: ignore[call-arg]  # numba supplies typingctx
     r = out.shape[1]
     for u in range(out.shape[0]):
@@ -163,3 +182,21 @@ def sense_flocks(arguments, flocks):  # pragma: no cover - compiled
     for b in flocks:
         a = arguments[b]
         _sense(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11])
+
+
+@numba.njit(cache=True, nogil=True)
+def sense_steps(arguments, timesteps, flocks):  # pragma: no cover - compiled
+    """The sensing stage of a control step of each flock b in `flocks`, in one compiled call,
+    as `FlockPhysics.sense_step` does it: the flock's rays (`sense_flocks`), then the step
+    counted in its d.time (`timesteps[b]` added, read and written by `mj_getState` and
+    `mj_setState` on d.time alone: the same float64 addition as `count_step`, without a Python
+    call per flock)."""
+    clock = np.empty(1)
+    for b in flocks:
+        a = arguments[b]
+        _sense(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11])
+        addresses, m, d = a[0], a[1], a[2]
+        get_state, set_state = addresses[2], addresses[3]
+        _state_at(get_state, m, d, clock.ctypes.data, _STATE_TIME)  # type: ignore[call-arg]
+        clock[0] += timesteps[b]
+        _state_at(set_state, m, d, clock.ctypes.data, _STATE_TIME)

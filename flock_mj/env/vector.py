@@ -5,7 +5,7 @@ Environment b is exactly `flock_mj.load(task_name, {**task_kwargs, "random": see
 task writes into slice b of shared arrays, so resets run the single environment's own code, and
 each stage of a step runs the single environment's own function on its buffers, only batched:
 `actions.validated`, `kernels.advance` (in `advance_batch`), the ray kernel of
-`physics.sense_step` (in `rays.sense_flocks`, one call per sensing thread; `sense_step` itself
+`physics.sense_step` (in `rays.sense_steps`, one call per sensing thread; `sense_step` itself
 for a flock on the sensors), `kernels.settle` (in `settle_batch`) and `task.observation`.
 A step can leave some environments out (`step(actions, active=...)`).
 """
@@ -99,15 +99,14 @@ class FlockVectorEnv:
         arguments = [p.ray_arguments for p in physics]
         self._ray_arguments = (None if any(a is None for a in arguments)
                                else _typed(arguments))
-        """Every flock's ray-kernel arguments (`rays.sense_flocks`), or None: some flock
+        """Every flock's ray-kernel arguments (`rays.sense_steps`), or None: some flock
         senses with the sensors."""
         self._on_rays = (-1, False)
         """(`physics.sensing_switches()` when read, whether every flock senses with rays)."""
-        self._clocks = [p.data.ptr for p in physics]
-        self._timesteps = [float(p.model.ptr.opt.timestep) for p in physics]
-        """Each flock's MjData and control step, for `FlockPhysics.count_step`'s arithmetic
-        without its call; read once, like the ray arguments: a flock's physics is never
-        replaced, and its timestep is the task's."""
+        self._timesteps = np.array([p.model.ptr.opt.timestep for p in physics], np.float64)
+        """Each flock's control step, which `rays.sense_steps` counts in its d.time; read once,
+        like the ray arguments: a flock's physics is never replaced, and its timestep is the
+        task's."""
         self._flight_params = physics[0].kernel_params
         self._sense_params, self._reward_params = self.envs[0].task.kernel_params
         self._limits = Limits.of(config.uav)
@@ -254,14 +253,11 @@ class FlockVectorEnv:
             # each flock's `sense_step`, without a Python call per flock.
             flocks = [c[running[c]] for c in self._chunks]
             if self._pool is None:
-                rays.sense_flocks(ray_arguments, flocks[0])
+                rays.sense_steps(ray_arguments, self._timesteps, flocks[0])
             else:
-                for f in [self._pool.submit(rays.sense_flocks, ray_arguments, c)
+                for f in [self._pool.submit(rays.sense_steps, ray_arguments, self._timesteps, c)
                           for c in flocks]:
                     f.result()
-            clocks, timesteps = self._clocks, self._timesteps
-            for i in np.flatnonzero(running).tolist():  # d.time, as `count_step` counts it
-                clocks[i].time += timesteps[i]
             return
         if self._pool is None:
             _sense_all(self._sensors, self._chunks[0], running)
