@@ -20,9 +20,11 @@ beside the vector env's and their ratio.
 
 The floor table (`--only floor` prints it alone): the vector env of `--num-envs` flocks on one
 sensing thread, greedy actions, stepped with every flock running (a flock whose episode ended is
-restarted with `restart(b)` before the timed call, so restarts are left out), against the ray
-kernel that step runs (`rays.sense_flocks` over the same flocks, one compiled call): µs per
-flock-step of each and their ratio, the vector env's distance from its sensing floor.
+restarted with `restart(b)` before the timed call, so restarts are left out), against the
+sensing kernel that step runs (`rays.sense_steps` over the same flocks, one compiled call, with
+time steps of 0 so that d.time stays as it is), called back to back: µs per flock-step of each
+and their ratio, the vector env's distance from its sensing floor. Each K runs
+`8 * --steps / --num-envs` vector steps (250 at the defaults), in `--rounds` rounds.
 
 The reset table (`--only reset` prints it alone): median µs of `env.reset()` and of a vector
 environment's `restart(b)` (8 environments, cycling b) over `--resets` calls each, interleaved
@@ -183,7 +185,7 @@ def benchmark_vector(num_uavs: int, num_envs: int, steps: int, seed: int) -> flo
 def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed: int
                     ) -> dict[str, float] | None:
     """µs per flock-step of the vector env (one sensing thread, greedy actions, restarts left
-    out) and of the ray kernel it runs on the same flocks, interleaved in rounds; None where the
+    out) and of the sensing kernel it runs on the same flocks, interleaved in rounds; None where the
     flocks sense with MuJoCo's sensors (no ray kernel here)."""
     venv = flock_mj.load_vector("navigate", num_envs, {"random": seed, "num_uavs": num_uavs},
                                 threads=1)
@@ -192,6 +194,7 @@ def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed:
         venv.close()
         return None
     ray_arguments, flocks = List(arguments), np.arange(num_envs, dtype=np.int64)
+    no_time = np.zeros(num_envs)  # d.time + 0.0 is d.time: the kernel's work, no state change
     uav = venv.config.uav
     greedy = GreedyController(max_steer=uav.max_steer, max_throttle=uav.max_throttle)
     clock = time.perf_counter
@@ -212,22 +215,22 @@ def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed:
             total += clock() - t0
         return total
 
-    def rays_timed(n: int) -> float:
+    def sensing_timed(n: int) -> float:
         t0 = clock()
         for _ in range(n):
-            rays.sense_flocks(ray_arguments, flocks)
+            rays.sense_steps(ray_arguments, no_time, flocks)
         return clock() - t0
 
     steps_timed(20)  # warm-up: numba, caches
-    rays_timed(20)
+    sensing_timed(20)
     per_round = max(steps // num_envs // rounds, 2)
     step_s = floor_s = 0.0
     for _ in range(rounds):
         step_s += steps_timed(per_round)
-        floor_s += rays_timed(per_round)
+        floor_s += sensing_timed(per_round)
     venv.close()
     n = per_round * rounds * num_envs
-    return {"step_us": 1e6 * step_s / n, "rays_us": 1e6 * floor_s / n,
+    return {"step_us": 1e6 * step_s / n, "sensing_us": 1e6 * floor_s / n,
             "ratio": step_s / floor_s}
 
 
@@ -299,10 +302,10 @@ def main() -> None:
                 line += f" {theirs:>10.1f} {vector / theirs:>11.2f}x"
             print(line, flush=True)
     if args.only in ("all", "floor"):
-        print(f"\nvector env of {args.num_envs} flocks on one sensing thread against the ray "
-              "kernel its step runs (same flocks), greedy actions, restarts left out; µs per "
-              "flock-step")
-        header = f"{'K':>4} {'vector step µs':>15} {'its rays µs':>12} {'step/rays':>10}"
+        print(f"\nvector env of {args.num_envs} flocks on one sensing thread against the sensing "
+              "kernel its step runs (same flocks, back to back), greedy actions, restarts left "
+              "out; µs per flock-step")
+        header = f"{'K':>4} {'vector step µs':>15} {'its sensing µs':>15} {'step/sensing':>13}"
         print(header)
         print("-" * len(header))
         for k in args.sizes:
@@ -310,7 +313,7 @@ def main() -> None:
             if f is None:
                 print(f"{k:>4} (no ray kernel here: the flocks sense with MuJoCo's sensors)")
                 continue
-            print(f"{k:>4} {f['step_us']:>15.2f} {f['rays_us']:>12.2f} {f['ratio']:>9.2f}x",
+            print(f"{k:>4} {f['step_us']:>15.2f} {f['sensing_us']:>15.2f} {f['ratio']:>12.2f}x",
                   flush=True)
     if args.only in ("all", "reset"):
         print(f"\nnavigate city, resets: medians of {args.resets} calls per K; sensing and city "

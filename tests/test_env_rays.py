@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numba.typed import List
 
 import flock_mj
 from flock_mj.env import rays
@@ -67,6 +68,27 @@ def test_the_vector_env_senses_with_the_rays_on_its_threads() -> None:
             np.testing.assert_array_equal(ta.observation[key], value, key)
     a.close()
     b.close()
+
+
+def test_sense_steps_counts_d_time_as_count_step_does() -> None:
+    """`rays.sense_steps` adds each flock's time step to its d.time inside the compiled call
+    (`mj_getState`/`mj_setState` on d.time alone), as `count_step` adds it in Python. The
+    task's time step of 1 s keeps every sum an integer, where no rounding could show, so here
+    d.time starts at 0.1 and the steps are 0.1 and 0.3 s: 500 additions that round."""
+    venv = flock_mj.load_vector("navigate", 2, {"num_uavs": 3, "random": 2}, threads=1)
+    venv.reset()
+    physics = [env.physics for env in venv.envs]
+    arguments = List([p.ray_arguments for p in physics])
+    steps = np.array([0.1, 0.3])
+    for p in physics:
+        p.data.time = 0.1
+    expected = [0.1, 0.1]
+    for _ in range(500):
+        rays.sense_steps(arguments, steps, np.array([0, 1], np.int64))
+        expected = [t + float(dt) for t, dt in zip(expected, steps, strict=True)]
+    assert [p.data.time for p in physics] == expected
+    assert expected[0] != 0.1 + 500 * 0.1  # the additions did round
+    venv.close()
 
 
 def test_bad_site_layouts_are_refused() -> None:

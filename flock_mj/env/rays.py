@@ -49,17 +49,21 @@ def _library() -> ctypes.CDLL | None:
     return None
 
 
-_lib = _library()
-AVAILABLE = _lib is not None
-"""Whether the ray kernel can run here (else physics senses with mj_sensorPos)."""
+def _address(lib: ctypes.CDLL | None, name: str) -> int:
+    """The address of C function `name` in `lib`; 0 where the library or the symbol is missing."""
+    try:
+        return 0 if lib is None else ctypes.cast(getattr(lib, name), ctypes.c_void_p).value or 0
+    except AttributeError:
+        return 0
 
-_ADDRESSES = (0, 0, 0, 0) if _lib is None else (
-    ctypes.cast(_lib.mj_multiRay, ctypes.c_void_p).value or 0,
-    ctypes.cast(_lib.mj_kinematics, ctypes.c_void_p).value or 0,
-    ctypes.cast(_lib.mj_getState, ctypes.c_void_p).value or 0,
-    ctypes.cast(_lib.mj_setState, ctypes.c_void_p).value or 0)
+
+_lib = _library()
+_ADDRESSES = tuple(_address(_lib, name)
+                   for name in ("mj_multiRay", "mj_kinematics", "mj_getState", "mj_setState"))
 """The addresses of `mj_multiRay`, `mj_kinematics`, `mj_getState` and `mj_setState` in this
 process (0: not found)."""
+AVAILABLE = all(_ADDRESSES)
+"""Whether the ray kernel can run here (else physics senses with mj_sensorPos)."""
 
 _STATE_TIME = int(mujoco.mjtState.mjSTATE_TIME)
 """The state component that is d.time alone (`mj_getState`'s and `mj_setState`'s `sig`)."""
