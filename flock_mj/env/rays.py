@@ -171,7 +171,7 @@ class RaySensor:
 
     @property
     def arguments(self) -> tuple[Any, ...]:
-        """The kernel's arguments for this flock; `sense_flocks` takes a typed list of them."""
+        """The kernel's arguments for this flock; `sense_steps` takes a typed list of them."""
         return self._args
 
     def __call__(self) -> None:
@@ -179,19 +179,10 @@ class RaySensor:
 
 
 @numba.njit(cache=True, nogil=True)
-def sense_flocks(arguments, flocks):  # pragma: no cover - compiled
-    """`RaySensor.__call__` of each flock b in `flocks` ((N,) int64), in one compiled call:
-    `arguments` is a typed list of every flock's `RaySensor.arguments` (the vector
-    environment's sensing, without a Python call per flock)."""
-    for b in flocks:
-        a = arguments[b]
-        _sense(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11])
-
-
-@numba.njit(cache=True, nogil=True)
 def sense_steps(arguments, timesteps, flocks):  # pragma: no cover - compiled
-    """The sensing stage of a control step of each flock b in `flocks`, in one compiled call,
-    as `FlockPhysics.sense_step` does it: the flock's rays (`sense_flocks`), then the step
+    """The sensing stage of a control step of each flock b in `flocks` ((N,) int64), in one
+    compiled call, as `FlockPhysics.sense_step` does it: `RaySensor.__call__` on
+    `arguments[b]` (a typed list of every flock's `RaySensor.arguments`), then the step
     counted in its d.time (`timesteps[b]` added, read and written by `mj_getState` and
     `mj_setState` on d.time alone: the same float64 addition as `count_step`, without a Python
     call per flock)."""
