@@ -1,13 +1,16 @@
 """Compiled (numba) step kernels, one per stage of a control step, for a flock and for a batch.
 
     advance   eq. (1) with swept contacts (`FlockPhysics.step`)
-    (sense)   MuJoCo's kinematics and rangefinders (`physics.sense_step`, not compiled here)
+    (sense)   MuJoCo's kinematics and rangefinders (`physics.sense_step`; its ray kernel
+              `rays.sense_step` is compiled in `flock_mj.env.rays`)
     settle    the state, the neighbourhood, the record and the reward (`Navigate.after_step`)
 
 The single environment calls `advance` and `settle` on its own buffers; the vector environment
-calls `advance_batch` and `settle_batch`, which run the same two functions on every running
-flock's buffers. The entry points take the records of `flock_mj.env.buffers` in their `plain`
-form, as Python hands them over, and name them again at once.
+calls `step_batch`, the three stages of every running flock in one call per thread, or, where
+a flock senses with MuJoCo's sensors, `advance_batch` and `settle_batch`, which run the same
+two functions on every running flock's buffers around the sensing. The entry points take the
+records of `flock_mj.env.buffers` in their `plain` form, as Python hands them over, and name
+them again at once.
 
 The entry points release the GIL (`nogil`), so that other Python threads run while a flock
 steps.
@@ -24,7 +27,7 @@ import math
 import numba
 import numpy as np
 
-from flock_mj.env import rewards
+from flock_mj.env import rays, rewards
 from flock_mj.env.buffers import FlightBuffers, FlightParams, SenseParams, named_step
 from flock_mj.env.columns import (
     ARRIVED,
@@ -42,7 +45,7 @@ from flock_mj.env.columns import (
 from flock_mj.env.observe import INF, finished, nearest_neighbours, observe, wrap_angle
 
 __all__ = ["NEIGHBOUR_FEATURES", "advance", "advance_batch", "contact", "finished",
-           "gather_batch", "settle", "settle_batch", "wrap_angle"]
+           "gather_batch", "settle", "settle_batch", "step_batch", "wrap_angle"]
 
 
 @numba.njit(cache=True, inline="always")
@@ -77,7 +80,7 @@ def advance(flight, controls, walls, target, params):  # pragma: no cover - comp
         controls: (K, 2) clipped steering (rad) and throttle (m/s) per UAV, columns STEER and
             THROTTLE.
         walls: (M, 3) x, y and contact radius (building radius + UAV radius) of the tall
-            buildings, metres.
+            buildings, metres, sorted by x (`EpisodeGeometry.walls`).
         target: (2,) metres.
         params: `FlightParams` (or its `plain` tuple).
     """
@@ -92,10 +95,11 @@ def _advance(flight, controls, walls, target, params):  # pragma: no cover - com
     mv = np.zeros((k, 2))  # x, y move of the whole step
     _steer(flight, controls, params.max_speed, p0, mv)
     state = flight.flight
+    reach = _reach(walls, params)
     for i in range(k):
         if finished(state, i):
             continue
-        best, what = _first_contact(i, p0, mv, state, walls, target, params)
+        best, what = _first_contact(i, p0, mv, state, walls, reach, target, params)
         flight.kind[i] = what
         frac = best if what != FLYING else 1.0
         flight.pos[i, 0] = p0[i, 0] + frac * mv[i, 0]
@@ -127,26 +131,55 @@ def _steer(flight, controls, max_speed, p0, mv):  # pragma: no cover - compiled
         mv[i, 1] = v * math.sin(w)
 
 
+_MARGIN = 1.0
+"""Metres added to every reach bound below: far more than the rounding of the bound's sums
+(about 1e-13 m at city scale), so a skipped contact is one that `contact` returns inf for."""
+
+
 @numba.njit(cache=True, inline="always")
-def _first_contact(i, p0, mv, state, walls, target, params):  # pragma: no cover - compiled
+def _reach(walls, params):  # pragma: no cover - compiled
+    """(wall reach, UAV reach) in metres: the farthest apart a UAV and a wall centre, or two
+    UAVs, can start a step and still touch within it. A move is at most max_speed long (a
+    relative move at most twice that), so `contact`'s own test (distance > radius + move:
+    inf) rejects every pair farther apart than these, with `_MARGIN` to spare."""
+    widest = 0.0
+    for b in range(walls.shape[0]):
+        widest = max(widest, walls[b, 2])
+    move = params.max_speed + _MARGIN
+    return widest + move, 2.0 * params.uav_radius + 2.0 * move
+
+
+@numba.njit(cache=True, inline="always")
+def _first_contact(i, p0, mv, state, walls, reach, target, params
+                   ):  # pragma: no cover - compiled
     """(fraction of the step, kind) of UAV i's first contact: a wall, a flying UAV, the
-    arrival disc, or none (inf, FLYING). A crash at the same instant wins over an arrival."""
+    arrival disc, or none (inf, FLYING). A crash at the same instant wins over an arrival.
+
+    Only the walls whose x lies within `reach[0]` of the UAV's are tested (a binary search in
+    the x-sorted walls), and only the UAVs within `reach[1]`: `contact` returns inf for every
+    other one, so the first contact is the one a test of every wall and UAV finds, to the bit
+    (the earliest fraction is a minimum, whatever order the walls are tested in)."""
     best = INF
     what = FLYING
-    for b in range(walls.shape[0]):
-        s = contact(p0[i, 0] - walls[b, 0], p0[i, 1] - walls[b, 1], mv[i, 0], mv[i, 1],
-                    walls[b, 2])
+    x, y = p0[i, 0], p0[i, 1]
+    wall_reach, uav_reach = reach
+    for b in range(np.searchsorted(walls[:, 0], x - wall_reach), walls.shape[0]):
+        if walls[b, 0] > x + wall_reach:
+            break
+        s = contact(x - walls[b, 0], y - walls[b, 1], mv[i, 0], mv[i, 1], walls[b, 2])
         if s < best:
             best, what = s, HIT_WALL
+    far = uav_reach * uav_reach
     for j in range(p0.shape[0]):
         if j == i or finished(state, j):
             continue
-        s = contact(p0[i, 0] - p0[j, 0], p0[i, 1] - p0[j, 1], mv[i, 0] - mv[j, 0],
-                    mv[i, 1] - mv[j, 1], 2.0 * params.uav_radius)
+        dx, dy = x - p0[j, 0], y - p0[j, 1]
+        if dx * dx + dy * dy > far:
+            continue
+        s = contact(dx, dy, mv[i, 0] - mv[j, 0], mv[i, 1] - mv[j, 1], 2.0 * params.uav_radius)
         if s < best:
             best, what = s, HIT_UAV
-    s = contact(p0[i, 0] - target[0], p0[i, 1] - target[1], mv[i, 0], mv[i, 1],
-                params.arrival_radius)
+    s = contact(x - target[0], y - target[1], mv[i, 0], mv[i, 1], params.arrival_radius)
     if s < best:
         best, what = s, ARRIVED
     return best, what
@@ -230,6 +263,22 @@ def settle_batch(flights, targets, buffers, running, sense_params, reward_params
     for b in range(len(flights)):
         if running[b]:
             settle(flights[b], targets[b], buffers[b], sense_params, reward_params, True)
+
+
+@numba.njit(cache=True, nogil=True)
+def step_batch(flocks, flights, controls, walls, targets, flight_params, ray_arguments,
+               timesteps, buffers, sense_params, reward_params):  # pragma: no cover - compiled
+    """A whole control step of each flock b in `flocks` ((N,) int64), in one call: `advance`,
+    the ray kernel's sensing (`rays.sense_step`, as `FlockPhysics.sense_step` runs it) and
+    `settle`, flock after flock (the flocks share nothing, so the order of the stages across
+    flocks does not matter). The arguments as for `advance_batch`, `settle_batch` and
+    `rays.sense_steps`. The vector environment calls it once per sensing thread when every
+    flock senses with the rays."""
+    clock = np.empty(1)
+    for b in flocks:
+        advance(flights[b], controls[b], walls[b], targets[b], flight_params)
+        rays.sense_step(ray_arguments[b], timesteps[b], clock)
+        settle(flights[b], targets[b], buffers[b], sense_params, reward_params, True)
 
 
 @numba.njit(cache=True, nogil=True)

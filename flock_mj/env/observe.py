@@ -97,20 +97,31 @@ def observe(flight, target, params, sensed):  # pragma: no cover - compiled
 @numba.njit(cache=True, inline="always")
 def _slots(i, pos, flight, wi, protocol_two, neighbours, neighbour_dist
            ):  # pragma: no cover - compiled
-    """UAV i's two Protocol slots: (K, 2) indices and distances, row i written in place."""
+    """UAV i's two Protocol slots: (K, 2) indices and distances, row i written in place.
+
+    Each slot keeps the first UAV, in index order, at the least distance sqrt(dx^2 + dy^2).
+    The square root is taken only for a UAV whose squared distance is below the slot's best
+    one (sqrt is correctly rounded, hence monotone: one that is not below cannot have a
+    smaller root), and it replaces the best only where its root is smaller, as when every
+    root was compared: the same UAV and distance to the bit, without a root per pair."""
     xi, yi = pos[i, 0], pos[i, 1]
     cw, sw = math.cos(wi), math.sin(wi)
     best_l, best_r, jl, jr = INF, INF, -1, -1
+    square_l, square_r = INF, INF
     for j in range(pos.shape[0]):
         if j == i or finished(flight, j):
             continue
         dx, dy = pos[j, 0] - xi, pos[j, 1] - yi
-        d = math.sqrt(dx * dx + dy * dy)
+        square = dx * dx + dy * dy
         if not protocol_two and cw * dy - sw * dx > 0.0:
-            if d < best_l:
-                best_l, jl = d, j
-        elif d < best_r:
-            best_r, jr = d, j
+            if square < square_l:
+                d = math.sqrt(square)
+                if d < best_l:
+                    best_l, jl, square_l = d, j, square
+        elif square < square_r:
+            d = math.sqrt(square)
+            if d < best_r:
+                best_r, jr, square_r = d, j, square
     if protocol_two:
         best_l, jl, best_r, jr = best_r, jr, INF, -1
     neighbours[i, 0], neighbours[i, 1] = jl, jr

@@ -40,7 +40,8 @@ class EpisodeGeometry:
     tall: np.ndarray
     """(M, 4) the buildings taller than the altitude, in their geom slots' order."""
     walls: np.ndarray
-    """(M, 3) x, y and contact radius (building radius + UAV radius) of the tall buildings."""
+    """(M, 3) x, y and contact radius (building radius + UAV radius) of the tall buildings,
+    sorted by x (`kernels.advance` tests only the walls within reach of each UAV's x)."""
     target: np.ndarray
     """(2,) metres."""
 
@@ -370,16 +371,20 @@ and the sensors."""
 
 @numba.njit(cache=True)
 def _split_tall(buildings, altitude, uav_radius, tall, walls):  # pragma: no cover - compiled
-    """Copies the buildings taller than `altitude` into the first rows of `tall` (x, y, r, h)
-    and `walls` (x, y, r + uav_radius), in their order; returns their count."""
+    """Copies the buildings taller than `altitude` into the first rows of `tall` (x, y, r, h),
+    in their order, and `walls` (x, y, r + uav_radius), sorted by x (a stable sort); returns
+    their count."""
     m = 0
     for i in range(buildings.shape[0]):
         if buildings[i, 3] > altitude:
             for c in range(4):
                 tall[m, c] = buildings[i, c]
-            walls[m, 0], walls[m, 1] = buildings[i, 0], buildings[i, 1]
-            walls[m, 2] = buildings[i, 2] + uav_radius
             m += 1
+    order = np.argsort(tall[:m, 0], kind="mergesort")
+    for n in range(m):
+        j = order[n]
+        walls[n, 0], walls[n, 1] = tall[j, 0], tall[j, 1]
+        walls[n, 2] = tall[j, 2] + uav_radius
     return m
 
 

@@ -188,10 +188,16 @@ def sense_steps(arguments, timesteps, flocks):  # pragma: no cover - compiled
     call per flock)."""
     clock = np.empty(1)
     for b in flocks:
-        a = arguments[b]
-        _sense(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11])
-        addresses, m, d = a[0], a[1], a[2]
-        get_state, set_state = addresses[2], addresses[3]
-        _state_at(get_state, m, d, clock.ctypes.data, _STATE_TIME)  # type: ignore[call-arg]
-        clock[0] += timesteps[b]
-        _state_at(set_state, m, d, clock.ctypes.data, _STATE_TIME)
+        sense_step(arguments[b], timesteps[b], clock)
+
+
+@numba.njit(cache=True, inline="always")
+def sense_step(a, timestep, clock):  # pragma: no cover - compiled
+    """One flock's sensing stage (see `sense_steps`): `a` its `RaySensor.arguments`, `clock`
+    a (1,) float64 scratch array."""
+    _sense(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11])
+    addresses, m, d = a[0], a[1], a[2]
+    get_state, set_state = addresses[2], addresses[3]
+    _state_at(get_state, m, d, clock.ctypes.data, _STATE_TIME)  # type: ignore[call-arg]
+    clock[0] += timestep
+    _state_at(set_state, m, d, clock.ctypes.data, _STATE_TIME)

@@ -1,12 +1,14 @@
-"""B flock environments stepped together: one compiled kernel call over every B x K UAV, and
-MuJoCo's sensing of the B models on a thread pool (MuJoCo releases the GIL inside its calls).
+"""B flock environments stepped together: one compiled call per thread steps its share of the
+B flocks, eq. (1), MuJoCo's ray casting and the task's state and reward, on a thread pool (the
+kernels and MuJoCo release the GIL).
 
 Environment b is exactly `flock_mj.load(task_name, {**task_kwargs, "random": seed + b})`: its
 task writes into slice b of shared arrays, so resets run the single environment's own code, and
 each stage of a step runs the single environment's own function on its buffers, only batched:
-`actions.validated`, `kernels.advance` (in `advance_batch`), the ray kernel of
-`physics.sense_step` (in `rays.sense_steps`, one call per sensing thread; `sense_step` itself
-for a flock on the sensors), `kernels.settle` (in `settle_batch`) and `task.observation`.
+`actions.validated`, then `kernels.advance`, the ray kernel of `physics.sense_step`
+(`rays.sense_step`) and `kernels.settle`, flock after flock in one compiled call per thread
+(`kernels.step_batch`; where a flock senses with MuJoCo's sensors, `advance_batch`, each
+flock's `sense_step` on the threads and `settle_batch`), and `task.observation`.
 A step can leave some environments out (`step(actions, active=...)`).
 """
 
@@ -22,7 +24,7 @@ import numpy as np
 from numba.typed import List
 
 from flock_mj.config import check_seed
-from flock_mj.env import kernels, rays, suite
+from flock_mj.env import kernels, suite
 from flock_mj.env import physics as flock_physics
 from flock_mj.env.actions import Limits, validated
 from flock_mj.env.buffers import StepBuffers
@@ -99,12 +101,12 @@ class FlockVectorEnv:
         arguments = [p.ray_arguments for p in physics]
         self._ray_arguments = (None if any(a is None for a in arguments)
                                else _typed(arguments))
-        """Every flock's ray-kernel arguments (`rays.sense_steps`), or None: some flock
+        """Every flock's ray-kernel arguments (`kernels.step_batch`), or None: some flock
         senses with the sensors."""
         self._on_rays = (-1, False)
         """(`physics.sensing_switches()` when read, whether every flock senses with rays)."""
         self._timesteps = np.array([p.model.ptr.opt.timestep for p in physics], np.float64)
-        """Each flock's control step, which `rays.sense_steps` counts in its d.time; read once,
+        """Each flock's control step, which `kernels.step_batch` counts in its d.time; read once,
         like the ray arguments: a flock's physics is never replaced, and its timestep is the
         task's."""
         self._flight_params = physics[0].kernel_params
@@ -161,21 +163,19 @@ class FlockVectorEnv:
         for i in np.flatnonzero(restart):
             self._reset_one(int(i))
         running = stepped & ~restart
-        kernels.advance_batch(self._flights, controls, self._walls, self._goals, running,
-                              self._flight_params)
-        self._sense(running)
-        kernels.settle_batch(self._flights, self._goals, self._steps, running,
-                             self._sense_params, self._reward_params)
+        if self._ray_arguments is not None and self._all_on_rays():
+            self._step_compiled(controls, running)
+        else:
+            kernels.advance_batch(self._flights, controls, self._walls, self._goals, running,
+                                  self._flight_params)
+            self._sense(running)
+            kernels.settle_batch(self._flights, self._goals, self._steps, running,
+                                 self._sense_params, self._reward_params)
         record = self._buf.record
-        terminated = running & ~record.active.any(axis=1)
-        truncated = running & ~terminated & (record.steps[:, 0] >= self._limit)
-        self._pending = (terminated | truncated) | (self._pending & ~stepped)
-        step_type = np.where(restart, dm_env.StepType.FIRST, dm_env.StepType.MID).astype(np.int8)
-        step_type[terminated | truncated] = dm_env.StepType.LAST
-        step_type[~stepped] = self._step_type[~stepped]
-        self._step_type = step_type.copy()
-        reward = np.where(running[:, None], self._buf.scored.reward, 0.0)
-        discount = np.where(terminated, 0.0, 1.0)
+        step_type = np.empty(self.num_envs, np.int8)
+        reward, discount = np.empty((self.num_envs, self.num_uavs)), np.empty(self.num_envs)
+        _time_steps(record.active, record.steps, self._limit, self._buf.scored.reward, stepped,
+                    restart, self._pending, self._step_type, step_type, reward, discount)
         return VectorTimeStep(step_type, reward, discount, self._observation())
 
     def close(self) -> None:
@@ -246,19 +246,24 @@ class FlockVectorEnv:
         self._pending[i] = False
         self._step_type[i] = dm_env.StepType.FIRST
 
-    def _sense(self, running: np.ndarray) -> None:
-        ray_arguments = self._ray_arguments
-        if ray_arguments is not None and self._all_on_rays():
-            # One compiled call per chunk of flocks: the same kernel on the same arguments as
-            # each flock's `sense_step`, without a Python call per flock.
-            flocks = [c[running[c]] for c in self._chunks]
-            if self._pool is None:
-                rays.sense_steps(ray_arguments, self._timesteps, flocks[0])
-            else:
-                for f in [self._pool.submit(rays.sense_steps, ray_arguments, self._timesteps, c)
-                          for c in flocks]:
-                    f.result()
+    def _step_compiled(self, controls: np.ndarray, running: np.ndarray) -> None:
+        """The running flocks' whole step (`kernels.step_batch`), one compiled call per chunk
+        of flocks, the chunks on the threads: the same kernels on the same arguments as each
+        flock's own step, without a Python call per flock."""
+        args = (self._flights, controls, self._walls, self._goals, self._flight_params,
+                self._ray_arguments, self._timesteps, self._steps, self._sense_params,
+                self._reward_params)
+        flocks = [c[running[c]] for c in self._chunks]
+        if self._pool is None:
+            kernels.step_batch(flocks[0], *args)
             return
+        futures = [self._pool.submit(kernels.step_batch, c, *args) for c in flocks[1:]]
+        kernels.step_batch(flocks[0], *args)  # the calling thread steps the first chunk
+        for f in futures:
+            f.result()
+
+    def _sense(self, running: np.ndarray) -> None:
+        """The running flocks' sensing, where some flock senses with MuJoCo's sensors."""
         if self._pool is None:
             _sense_all(self._sensors, self._chunks[0], running)
             return
@@ -306,6 +311,40 @@ def _append(items, item):  # pragma: no cover - compiled
 def _put(items, i, item):  # pragma: no cover - compiled
     """`items[i] = item`, compiled (see `_typed`)."""
     items[i] = item
+
+
+_FIRST, _MID, _LAST = (int(t) for t in (dm_env.StepType.FIRST, dm_env.StepType.MID,
+                                        dm_env.StepType.LAST))
+"""dm_env's step types as the compiled `_time_steps` writes them."""
+
+
+@numba.njit(cache=True)
+def _time_steps(active, steps, limit, scored, stepped, restart, pending, last, step_type, reward,
+                discount):  # pragma: no cover - compiled
+    """The time step of each environment b after `step`: FIRST (reward 0, discount 1) where it
+    restarted; where it ran, LAST if its episode ended (terminated: no UAV flies, discount 0;
+    or truncated: `limit` steps) else MID, with its (K,) `scored` rewards; where it was not
+    stepped, its `last` step type, reward 0 and discount 1. Writes `step_type`, `reward`,
+    `discount`, and updates `pending` (its episode ended: the next step restarts it) and
+    `last` in place."""
+    for b in range(stepped.shape[0]):
+        reward[b, :] = 0.0
+        discount[b] = 1.0
+        if not stepped[b]:
+            step_type[b] = last[b]
+            continue
+        if restart[b]:
+            step_type[b] = _FIRST
+            pending[b] = False
+        else:
+            terminated = not active[b].any()
+            truncated = not terminated and steps[b, 0] >= limit
+            pending[b] = terminated or truncated
+            step_type[b] = _LAST if pending[b] else _MID
+            reward[b, :] = scored[b]
+            if terminated:
+                discount[b] = 0.0
+        last[b] = step_type[b]
 
 
 def _sense_all(sensors: list[Callable[[], None]], chunk: np.ndarray, running: np.ndarray
