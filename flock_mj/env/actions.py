@@ -8,8 +8,10 @@ ActionError with a message that names the value and what is allowed.
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 
 from flock_mj.env.columns import ACTION_WIDTH, STEER, THROTTLE
@@ -70,11 +72,27 @@ def validated(action: Any, shape: tuple[int, ...], limits: Limits, subject: str 
     if a.shape != shape:
         raise ActionError(f"{subject} {'have' if batch else 'has'} shape {a.shape}; "
                           f"{allowed(shape, limits)}")
-    if not np.isfinite(a).all():
+    out = np.empty(shape)
+    if not _clipped(a.reshape(-1, ACTION_WIDTH), limits.low, limits.high,
+                    out.reshape(-1, ACTION_WIDTH)):
         raise ActionError(f"{_non_finite(a, subject)}; {allowed(shape, limits)}")
-    # np.clip's result for nonzero limits (UavConfig keeps them > 0), without its Python dispatch
-    # (some 2 µs of a 44-µs env.step at K = 3)
-    return np.minimum(np.maximum(a, limits.low), limits.high)
+    return out
+
+
+@numba.njit(cache=True)
+def _clipped(a, low, high, out):  # pragma: no cover - compiled
+    """Writes each (n, 2) row of `a` clipped to [low, high] column-wise into `out`, as
+    np.minimum(np.maximum(a, low), high) does for finite values and nonzero limits (UavConfig
+    keeps them > 0); returns False, with `out` partly written, where some value is not finite.
+    One compiled pass in place of numpy's isfinite, maximum and minimum (about 18 of a vector
+    step's 670 µs at B = 64, K = 3)."""
+    for n in range(a.shape[0]):
+        for c in range(a.shape[1]):
+            x = a[n, c]
+            if not math.isfinite(x):
+                return False
+            out[n, c] = min(max(x, low[c]), high[c])
+    return True
 
 
 def _non_finite(a: np.ndarray, subject: str) -> str:
