@@ -9,7 +9,7 @@ step does (`physics.sense()`: `mj_kinematics` and the ray kernel of `flock_mj.en
 `mj_multiRay` per UAV), and MuJoCo's rangefinder sensors on the same compiled model
 (`mj_kinematics + mj_sensorPos`, the definition of the distances). step/sense is env.step over
 the sensing it uses; rays/sensors the kernel's speed-up over the sensors.
-Then `load_vector` with `--num-envs` environments on two sensing threads, random actions, resets
+Then `load_vector` with `--num-envs` environments on two threads, random actions, resets
 included (an environment whose episode ended restarts inside the timed step).
 
 --vmas adds VMAS's `navigation` scenario (`pip install -e ".[bench]"`) in the same run: 256
@@ -19,7 +19,7 @@ every finished environment reset inside the timed loop (`reset()` when all finis
 beside the vector env's and their ratio.
 
 The floor table (`--only floor` prints it alone): the vector env of `--num-envs` flocks on one
-sensing thread, greedy actions, stepped with every flock running (a flock whose episode ended is
+thread, greedy actions, stepped with every flock running (a flock whose episode ended is
 restarted with `restart(b)` before the timed call, so restarts are left out), against the
 sensing kernel that step runs (`rays.sense_steps` over the same flocks, one compiled call, with
 time steps of 0 so that d.time stays as it is), called back to back: µs per flock-step of each
@@ -184,7 +184,7 @@ def benchmark_vector(num_uavs: int, num_envs: int, steps: int, seed: int) -> flo
 
 def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed: int
                     ) -> dict[str, float] | None:
-    """µs per flock-step of the vector env (one sensing thread, greedy actions, restarts left
+    """µs per flock-step of the vector env (one thread, greedy actions, restarts left
     out) and of the sensing kernel it runs on the same flocks, interleaved in rounds; None where the
     flocks sense with MuJoCo's sensors (no ray kernel here)."""
     venv = flock_mj.load_vector("navigate", num_envs, {"random": seed, "num_uavs": num_uavs},
@@ -302,7 +302,7 @@ def main() -> None:
                 line += f" {theirs:>10.1f} {vector / theirs:>11.2f}x"
             print(line, flush=True)
     if args.only in ("all", "floor"):
-        print(f"\nvector env of {args.num_envs} flocks on one sensing thread against the sensing "
+        print(f"\nvector env of {args.num_envs} flocks on one thread against the sensing "
               "kernel its step runs (same flocks, back to back), greedy actions, restarts left "
               "out; µs per flock-step")
         header = f"{'K':>4} {'vector step µs':>15} {'its sensing µs':>15} {'step/sensing':>13}"

@@ -55,7 +55,7 @@ class FlockTorchRLEnv(EnvBase):
                 from `seed`, not task_kwargs["random"].
             num_envs: B >= 1 flocks.
             seed: environment b draws the cities of seed + b (`set_seed` starts over).
-            threads: sensing threads of the vector environment.
+            threads: stepping threads of the vector environment.
 
         Raises:
             ConfigError (a ValueError): "random" in task_kwargs, or what `load_vector` rejects.

@@ -272,7 +272,7 @@ def step_batch(flocks, flights, controls, walls, targets, flight_params, ray_arg
     the ray kernel's sensing (`rays.sense_step`, as `FlockPhysics.sense_step` runs it) and
     `settle`, flock after flock (the flocks share nothing, so the order of the stages across
     flocks does not matter). The arguments as for `advance_batch`, `settle_batch` and
-    `rays.sense_steps`. The vector environment calls it once per sensing thread when every
+    `rays.sense_steps`. The vector environment calls it once per stepping thread when every
     flock senses with the rays."""
     clock = np.empty(1)
     for b in flocks:

@@ -218,8 +218,8 @@ class FlockPhysics(engine.Physics):
 
     @property
     def ray_arguments(self) -> tuple[Any, ...] | None:
-        """The ray kernel's arguments for this flock (`rays.sense_steps`); None when it senses
-        with the sensors."""
+        """The ray kernel's arguments for this flock (`rays.sense_steps`, `kernels.step_batch`);
+        None when it senses with the sensors."""
         return None if self._rays is None else self._rays.arguments
 
     def count_step(self) -> None:

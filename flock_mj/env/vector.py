@@ -64,7 +64,8 @@ class FlockVectorEnv:
             task_kwargs: as for `flock_mj.load`; "random" must be an int seed s (default 0):
                 environment b draws its cities from seed s + b.
             environment_kwargs: as for `flock_mj.load`.
-            threads: sensing threads (1: sense in the calling thread).
+            threads: stepping threads (1: step in the calling thread; each thread steps a
+                share of the flocks, MuJoCo sensing included).
 
         Raises:
             ConfigError (a ValueError): bad num_envs, seed or threads, and whatever `load` rejects.
@@ -179,7 +180,7 @@ class FlockVectorEnv:
         return VectorTimeStep(step_type, reward, discount, self._observation())
 
     def close(self) -> None:
-        """Stops the sensing threads; later `step`, `reset` and `restart` calls raise
+        """Stops the stepping threads; later `step`, `reset` and `restart` calls raise
         StateError. Closing again does nothing."""
         self._closed = True
         if self._pool is not None:
@@ -224,7 +225,7 @@ class FlockVectorEnv:
     # ------------------------------------------------------------------------------------------
     def _check_open(self, call: str) -> None:
         if self._closed:
-            raise StateError(f"{call}() on a closed FlockVectorEnv: close() stopped its sensing "
+            raise StateError(f"{call}() on a closed FlockVectorEnv: close() stopped its stepping "
                              "threads; build a new one with flock_mj.load_vector(...)")
 
     def _active(self, active: np.ndarray | None) -> np.ndarray:

@@ -55,7 +55,7 @@ def run_episodes(policy: Policy, task_name: str, task: Mapping[str, Any], seeds:
         policy: any policy.
         seeds: city seeds; results come back in this order.
         num_envs: flocks stepped together.
-        threads: sensing threads of the vector environment.
+        threads: stepping threads of the vector environment.
         venv: a vector environment of `task_name` and `task` to run in (any seed, any history:
             each flock restarts in its episode's city), left open; None: a new one of
             min(num_envs, len(seeds)) flocks, closed at the end.
