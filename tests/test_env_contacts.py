@@ -5,6 +5,7 @@ be nearer)."""
 from __future__ import annotations
 
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from flock_mj.env import kernels
 from flock_mj.env.buffers import FlightBuffers, SenseBuffers
 from flock_mj.env.columns import ARRIVED, FLYING, HEADING, HIT_UAV, HIT_WALL, SPEED
 from flock_mj.env.observe import observe
+from flock_mj.env.physics import EpisodeGeometry
 from flock_mj.env.suite import FlockEnvironment
 
 
@@ -139,3 +141,16 @@ def test_protocol_slot_ties_go_to_the_lower_index(protocol_two: bool) -> None:
     slot = 0 if protocol_two else 1  # Protocol II: the nearest; I: the nearest on the right
     assert sensed.neighbours[0, slot] == 1
     assert sensed.neighbour_dist[0, slot] == 37.0
+
+
+def test_a_physics_pickled_with_walls_in_slot_order_comes_back_sorted() -> None:
+    """A physics pickled before the walls were kept sorted by x holds them in slot order; the
+    unpickled one sorts them, so that the kernel's search finds every wall."""
+    physics = make("navigate", 4, num_uavs=3).physics
+    episode = physics.episode
+    assert len(episode.walls) > 2
+    physics.episode = EpisodeGeometry.frozen(episode.buildings.copy(), episode.tall.copy(),
+                                             episode.walls[::-1].copy(), episode.target.copy())
+    clone = pickle.loads(pickle.dumps(physics))
+    np.testing.assert_array_equal(clone.episode.walls, episode.walls)
+    assert not clone.episode.walls.flags.writeable

@@ -12,13 +12,16 @@ def _actions(rng: np.random.Generator, b: int, k: int) -> np.ndarray:
     return np.stack([rng.uniform(-0.4, 0.4, (b, k)), rng.uniform(-0.5, 0.7, (b, k))], axis=-1)
 
 
-@pytest.mark.parametrize(("num_envs", "num_uavs", "task", "extra"), [
-    (3, 3, "navigate", {}), (2, 7, "navigate", {"protocol": "II", "num_neighbours": 4}),
-    (4, 2, "navigate_open", {})])
-def test_each_environment_equals_the_single_one(num_envs, num_uavs, task, extra) -> None:
+@pytest.mark.parametrize(("num_envs", "num_uavs", "task", "extra", "threads"), [
+    (3, 3, "navigate", {}, 2), (2, 7, "navigate", {"protocol": "II", "num_neighbours": 4}, 2),
+    (4, 2, "navigate_open", {}, 2), (3, 5, "navigate", {}, 1)])
+def test_each_environment_equals_the_single_one(num_envs, num_uavs, task, extra, threads
+                                                ) -> None:
+    """On one thread or two (each steps a share of the flocks, `kernels.step_batch`)."""
     kwargs = {"num_uavs": num_uavs, **extra}
     env_kwargs = {"time_limit": 60}
-    venv = flock_mj.load_vector(task, num_envs, {**kwargs, "random": 5}, env_kwargs)
+    venv = flock_mj.load_vector(task, num_envs, {**kwargs, "random": 5}, env_kwargs,
+                                threads=threads)
     singles = [flock_mj.load(task, {**kwargs, "random": 5 + b}, env_kwargs)
                for b in range(num_envs)]
     vts = venv.reset()
@@ -105,7 +108,7 @@ def test_bad_input_names_the_value() -> None:
 
 
 def test_a_flock_switched_to_the_sensors_senses_with_them() -> None:
-    """The vector env casts every flock's rays in one compiled call (`rays.sense_steps`); a
+    """The vector env steps its flocks in one compiled call per thread (`kernels.step_batch`); a
     flock switched to MuJoCo's sensors (`physics.use_sensors()`), here in mid-flight after
     the vector env has stepped on the rays, is sensed by them from then on: its raw readings
     are the sensors' (the range where the culled rays read -1)."""

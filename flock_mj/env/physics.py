@@ -277,7 +277,7 @@ class FlockPhysics(engine.Physics):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         super().__setstate__(state["data"])
-        self.attach(state["layout"], state["episode"])
+        self.attach(state["layout"], _walls_by_x(state["episode"]))
         self.set_controls(state["controls"])
         self.buffers.kind[:] = state["kind"]
 
@@ -331,6 +331,17 @@ class FlockPhysics(engine.Physics):
     def target_position(self) -> np.ndarray:
         """(2,) metres."""
         return self.episode.target.copy()
+
+
+def _walls_by_x(episode: EpisodeGeometry) -> EpisodeGeometry:
+    """`episode` with its walls sorted by x, as `kernels.advance` needs them: a physics
+    pickled before the walls were kept sorted comes back with them in slot order."""
+    walls = episode.walls
+    if (np.diff(walls[:, 0]) >= 0.0).all():
+        return episode
+    order = np.argsort(walls[:, 0], kind="stable")
+    return EpisodeGeometry.frozen(episode.buildings.copy(), episode.tall.copy(),
+                                  walls[order], episode.target.copy())
 
 
 def sense(m: mujoco.MjModel, d: mujoco.MjData) -> None:
