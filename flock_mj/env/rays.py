@@ -185,7 +185,9 @@ def sense_steps(arguments, timesteps, flocks):  # pragma: no cover - compiled
     `arguments[b]` (a typed list of every flock's `RaySensor.arguments`), then the step
     counted in its d.time (`timesteps[b]` added, read and written by `mj_getState` and
     `mj_setState` on d.time alone: the same float64 addition as `count_step`, without a Python
-    call per flock)."""
+    call per flock). The vector environment's step runs `sense_step` between each flock's
+    flight and settle kernels (`kernels.step_batch`); this, the sensing alone, is the floor
+    that `scripts/benchmark_env.py --only floor` times the step against."""
     clock = np.empty(1)
     for b in flocks:
         sense_step(arguments[b], timesteps[b], clock)
