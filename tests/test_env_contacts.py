@@ -103,6 +103,9 @@ def test_first_contact_equals_a_test_of_every_wall_and_uav(seed: int) -> None:
                                       physics.episode.target, physics.uav_config.radius,
                                       physics.layout.arrival_radius)
         np.testing.assert_array_equal(physics.buffers.kind, kinds)
+        # The kinds are exact; the end points carry the reference's moves, from Python's
+        # math.cos and math.sin, which need not round as the compiled ones do (a few 1e-15 m
+        # on a 10 m move), so they compare to 1e-9 m: a missed contact moves a UAV metres.
         np.testing.assert_allclose(physics.uav_positions(), ends, rtol=0.0, atol=1e-9)
         for kind in counts:
             counts[kind] += int((kinds == kind).sum())

@@ -246,7 +246,8 @@ def advance_batch(flights, controls, walls, targets, running, params
         flights: typed list of B `FlightBuffers` as `plain` tuples (each flock's
             `FlockPhysics.buffers`).
         controls: (B, K, 2) clipped steering and throttle.
-        walls, targets: typed lists of each flock's (M_b, 3) walls and (2,) target.
+        walls, targets: typed lists of each flock's (M_b, 3) walls, sorted by x as `advance`
+            needs them (`EpisodeGeometry.walls`), and (2,) target.
         running: (B,) bool.
         params: `FlightParams` (or its `plain` tuple).
     """

@@ -121,7 +121,9 @@ class FlockVectorEnv:
         """The step type each environment showed last (an inactive row repeats its own)."""
         chunks = np.array_split(np.arange(b), min(threads, b))
         self._chunks = [c for c in chunks if len(c)]
-        self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
+        self._pool = (ThreadPoolExecutor(len(self._chunks) - 1) if len(self._chunks) > 1
+                      else None)
+        """The threads beside the calling one, which steps the first chunk itself."""
         self._closed = False
 
     # ------------------------------------------------------------------------------------------
@@ -259,18 +261,24 @@ class FlockVectorEnv:
             kernels.step_batch(flocks[0], *args)
             return
         futures = [self._pool.submit(kernels.step_batch, c, *args) for c in flocks[1:]]
-        kernels.step_batch(flocks[0], *args)  # the calling thread steps the first chunk
-        for f in futures:
-            f.result()
+        try:
+            kernels.step_batch(flocks[0], *args)  # the calling thread steps the first chunk
+        finally:
+            for f in futures:
+                f.result()
 
     def _sense(self, running: np.ndarray) -> None:
         """The running flocks' sensing, where some flock senses with MuJoCo's sensors."""
         if self._pool is None:
             _sense_all(self._sensors, self._chunks[0], running)
             return
-        futures = [self._pool.submit(_sense_all, self._sensors, c, running) for c in self._chunks]
-        for f in futures:
-            f.result()
+        futures = [self._pool.submit(_sense_all, self._sensors, c, running)
+                   for c in self._chunks[1:]]
+        try:
+            _sense_all(self._sensors, self._chunks[0], running)
+        finally:
+            for f in futures:
+                f.result()
 
     def _all_on_rays(self) -> bool:
         """Whether every flock senses with the rays, read again only after a switch."""
