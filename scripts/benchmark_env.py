@@ -1,7 +1,7 @@
 """Benchmarks env.step and the vector env against MuJoCo's bare sensing call, and reset.
 
     python scripts/benchmark_env.py [--sizes 3 7 20 50] [--steps 2000] [--policy greedy]
-        [--num-envs 64] [--only {all,step,floor,reset}] [--resets 200] [--vmas]
+        [--num-envs 64] [--only {all,step,floor,stages,reset}] [--resets 200] [--vmas]
 
 For each K it loads the default "navigate" city and times, interleaved in rounds: `env.step`
 (actions computed outside the timed call; resets at episode ends are not timed), the sensing a
@@ -26,6 +26,14 @@ time steps of 0 so that d.time stays as it is), called back to back: µs per flo
 and their ratio, the vector env's distance from its sensing floor. Each K runs
 `8 * --steps / --num-envs` vector steps (250 at the defaults), in `--rounds` rounds.
 
+The stages table (`--only stages` prints it alone): the same vector env, its flocks stepped
+stage by stage with the functions its step runs, each timed apart: the flight kernel
+(`kernels.advance_batch`), the rays (`rays.sense_steps`), the settle kernel
+(`kernels.settle_batch`; the step runs the three flock by flock in `kernels.step_batch`), and
+the rest of `step` (`step(actions, active=none)`, a call that steps no flock: the action check,
+the step types, the observation), in µs per flock-step. A flock with no UAV flying is
+restarted outside the timing; one past its episode's step limit flies on.
+
 The reset table (`--only reset` prints it alone): median µs of `env.reset()` and of a vector
 environment's `restart(b)` (8 environments, cycling b) over `--resets` calls each, interleaved
 in rounds; of which the sensing at the start pose (`physics.sense()` once more right after
@@ -46,7 +54,7 @@ from numba.typed import List
 
 import flock_mj
 from flock_mj.baselines.controllers import GreedyController, RandomController
-from flock_mj.env import rays
+from flock_mj.env import kernels, rays
 from flock_mj.env.suite import FlockEnvironment
 from flock_mj.env.world import generate_city
 
@@ -207,9 +215,8 @@ def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed:
             ended = np.flatnonzero(ts.last())
             for b in ended.tolist():
                 venv.restart(b)
-            obs = venv.observation() if len(ended) else ts.observation
-            actions = np.stack([greedy({key: v[b] for key, v in obs.items()})
-                                for b in range(num_envs)])
+            actions = _greedy_actions(greedy, venv.observation() if len(ended)
+                                      else ts.observation)
             t0 = clock()
             ts = venv.step(actions)
             total += clock() - t0
@@ -232,6 +239,69 @@ def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed:
     n = per_round * rounds * num_envs
     return {"step_us": 1e6 * step_s / n, "sensing_us": 1e6 * floor_s / n,
             "ratio": step_s / floor_s}
+
+
+def _greedy_actions(greedy: GreedyController, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+    """(B, K, 2) greedy actions for a vector env's (B, ...) observation."""
+    return np.stack([greedy({key: v[b] for key, v in obs.items()})
+                     for b in range(len(obs["state"]))])
+
+
+STAGES = ("flight", "rays", "settle", "rest")
+
+
+def benchmark_stages(num_uavs: int, num_envs: int, steps: int, rounds: int, seed: int
+                     ) -> dict[str, float] | None:
+    """µs per flock-step of each stage of the vector env's step, timed apart on the same
+    flocks (see the module docstring); None where the flocks sense with MuJoCo's sensors."""
+    venv = flock_mj.load_vector("navigate", num_envs, {"random": seed, "num_uavs": num_uavs},
+                                threads=1)
+    physics = [env.physics for env in venv.envs]
+    if any(p.ray_arguments is None for p in physics):
+        venv.close()
+        return None
+    flights = List([p.kernel_buffers for p in physics])
+    buffers = List([env.task.kernel_buffers for env in venv.envs])
+    ray_arguments = List([p.ray_arguments for p in physics])
+    timesteps = np.array([p.model.opt.timestep for p in physics])
+    flight_params = physics[0].kernel_params
+    sense_params, reward_params = venv.envs[0].task.kernel_params
+    flocks, everyone = np.arange(num_envs, dtype=np.int64), np.ones(num_envs, bool)
+    uav = venv.config.uav
+    greedy = GreedyController(max_steer=uav.max_steer, max_throttle=uav.max_throttle)
+    clock = time.perf_counter
+    venv.reset()
+    walls = targets = List()
+
+    def stages_timed(n: int) -> np.ndarray:
+        nonlocal walls, targets
+        total = np.zeros(len(STAGES))
+        for _ in range(n):
+            ended = np.flatnonzero(~venv.observation()["active"].any(axis=1))
+            for b in ended.tolist():
+                venv.restart(b)
+            if len(ended) or not len(walls):  # a restart drew a new city
+                walls = List([p.episode.walls for p in physics])
+                targets = List([p.episode.target for p in physics])
+            actions = _greedy_actions(greedy, venv.observation())
+            t0 = clock()
+            kernels.advance_batch(flights, actions, walls, targets, everyone, flight_params)
+            t1 = clock()
+            rays.sense_steps(ray_arguments, timesteps, flocks)
+            t2 = clock()
+            kernels.settle_batch(flights, targets, buffers, everyone, sense_params,
+                                 reward_params)
+            t3 = clock()
+            venv.step(actions, active=~everyone)
+            total += np.diff([t0, t1, t2, t3, clock()])
+        return total
+
+    stages_timed(20)  # warm-up: numba, caches
+    per_round = max(steps // num_envs // rounds, 2)
+    total = np.sum([stages_timed(per_round) for _ in range(rounds)], axis=0)
+    venv.close()
+    us = 1e6 * total / (per_round * rounds * num_envs)
+    return dict(zip(STAGES, us.tolist(), strict=True))
 
 
 def benchmark_vmas(num_agents: int, num_envs: int, steps: int, seed: int) -> float:
@@ -273,8 +343,8 @@ def main() -> None:
     parser.add_argument("--policy", choices=["greedy", "random"], default="greedy")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--num-envs", type=int, default=64, help="vector environments")
-    parser.add_argument("--only", choices=["all", "step", "floor", "reset"],
-                        default="all", help="print only the step, floor or reset table")
+    parser.add_argument("--only", choices=["all", "step", "floor", "stages", "reset"],
+                        default="all", help="print only the step, floor, stages or reset table")
     parser.add_argument("--resets", type=int, default=200, help="timed resets per K")
     parser.add_argument("--vmas", action="store_true",
                         help="also time VMAS's navigation scenario (256 envs) at each K")
@@ -315,6 +385,21 @@ def main() -> None:
                 continue
             print(f"{k:>4} {f['step_us']:>15.2f} {f['sensing_us']:>15.2f} {f['ratio']:>12.2f}x",
                   flush=True)
+    if args.only in ("all", "stages"):
+        print(f"\nthe same vector env ({args.num_envs} flocks, one thread, greedy actions) "
+              "stepped stage by stage, each timed apart; µs per flock-step")
+        header = (f"{'K':>4}" + "".join(f" {name + ' µs':>10}" for name in STAGES)
+                  + f" {'sum µs':>8} {'sum/rays':>9}")
+        print(header)
+        print("-" * len(header))
+        for k in args.sizes:
+            st = benchmark_stages(k, args.num_envs, args.steps * 8, args.rounds, args.seed)
+            if st is None:
+                print(f"{k:>4} (no ray kernel here: the flocks sense with MuJoCo's sensors)")
+                continue
+            total = sum(st.values())
+            print(f"{k:>4}" + "".join(f" {st[name]:>10.2f}" for name in STAGES)
+                  + f" {total:>8.2f} {total / st['rays']:>8.2f}x", flush=True)
     if args.only in ("all", "reset"):
         print(f"\nnavigate city, resets: medians of {args.resets} calls per K; sensing and city "
               "are parts of a reset, timed apart")

@@ -84,8 +84,8 @@ def _clipped(a, low, high, out):  # pragma: no cover - compiled
     """Writes each (n, 2) row of `a` clipped to [low, high] column-wise into `out`, as
     np.minimum(np.maximum(a, low), high) does for finite values and nonzero limits (UavConfig
     keeps them > 0); returns False, with `out` partly written, where some value is not finite.
-    One compiled pass in place of numpy's isfinite, maximum and minimum, which took about 18
-    µs of a vector step's 670 µs at B = 64, K = 3 (this pass with its checks: about 7)."""
+    One compiled pass in place of numpy's isfinite, maximum and minimum, three calls whose
+    dispatch outweighs their work on a step's small arrays."""
     for n in range(a.shape[0]):
         for c in range(a.shape[1]):
             x = a[n, c]

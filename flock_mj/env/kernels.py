@@ -277,9 +277,10 @@ def step_batch(flocks, flights, controls, walls, targets, flight_params, ray_arg
     flock senses with the rays."""
     clock = np.empty(1)
     for b in flocks:
-        advance(flights[b], controls[b], walls[b], targets[b], flight_params)
+        flight, target = flights[b], targets[b]
+        advance(flight, controls[b], walls[b], target, flight_params)
         rays.sense_step(ray_arguments[b], timesteps[b], clock)
-        settle(flights[b], targets[b], buffers[b], sense_params, reward_params, True)
+        settle(flight, target, buffers[b], sense_params, reward_params, True)
 
 
 @numba.njit(cache=True, nogil=True)
