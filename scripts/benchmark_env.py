@@ -55,7 +55,9 @@ from numba.typed import List
 import flock_mj
 from flock_mj.baselines.controllers import GreedyController, RandomController
 from flock_mj.env import kernels, rays
+from flock_mj.env.mjcf import STATIC_FRAMES
 from flock_mj.env.suite import FlockEnvironment
+from flock_mj.env.vector import FlockVectorEnv
 from flock_mj.env.world import generate_city
 
 Policy = Callable[[Mapping[str, np.ndarray]], np.ndarray]
@@ -231,14 +233,27 @@ def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed:
     steps_timed(20)  # warm-up: numba, caches
     sensing_timed(20)
     per_round = max(steps // num_envs // rounds, 2)
-    step_s = floor_s = 0.0
+    times = np.zeros(4)  # step, sensing; then both with every frame recomputed
     for _ in range(rounds):
-        step_s += steps_timed(per_round)
-        floor_s += sensing_timed(per_round)
+        times[:2] += steps_timed(per_round), sensing_timed(per_round)
+        if STATIC_FRAMES:
+            _static_frames(venv, False)
+            times[2:] += steps_timed(per_round), sensing_timed(per_round)
+            _static_frames(venv, True)
     venv.close()
-    n = per_round * rounds * num_envs
-    return {"step_us": 1e6 * step_s / n, "sensing_us": 1e6 * floor_s / n,
-            "ratio": step_s / floor_s}
+    us = 1e6 * times / (per_round * rounds * num_envs)
+    return {"step_us": us[0], "sensing_us": us[1], "ratio": us[0] / us[1],
+            "all_step_us": us[2], "all_sensing_us": us[3]}
+
+
+def _static_frames(venv: FlockVectorEnv, on: bool) -> None:
+    """Sets MuJoCo's sleep flag in every flock's model: on, as shipped, a step's kinematics
+    leave the static frames as they are (`mjcf.STATIC_FRAMES`); off, they recompute every
+    frame, as before the flag was set."""
+    bit = int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    for env in venv.envs:
+        opt = env.physics.model.ptr.opt
+        opt.enableflags = opt.enableflags | bit if on else opt.enableflags & ~bit
 
 
 def _greedy_actions(greedy: GreedyController, obs: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -375,7 +390,13 @@ def main() -> None:
         print(f"\nvector env of {args.num_envs} flocks on one thread against the sensing "
               "kernel its step runs (same flocks, back to back), greedy actions, restarts left "
               "out; µs per flock-step")
-        header = f"{'K':>4} {'vector step µs':>15} {'its sensing µs':>15} {'step/sensing':>13}"
+        if STATIC_FRAMES:
+            print("every frame: the same, interleaved, with MuJoCo's sleep flag off, so that "
+                  "the kinematics recompute the static buildings' frames too (before "
+                  "mjcf.STATIC_FRAMES); gain: that step over the step as shipped")
+        header = (f"{'K':>4} {'vector step µs':>15} {'its sensing µs':>15} {'step/sensing':>13}"
+                  + (f" {'every frame: step µs':>21} {'sensing µs':>11} {'gain':>6}"
+                     if STATIC_FRAMES else ""))
         print(header)
         print("-" * len(header))
         for k in args.sizes:
@@ -383,8 +404,11 @@ def main() -> None:
             if f is None:
                 print(f"{k:>4} (no ray kernel here: the flocks sense with MuJoCo's sensors)")
                 continue
-            print(f"{k:>4} {f['step_us']:>15.2f} {f['sensing_us']:>15.2f} {f['ratio']:>12.2f}x",
-                  flush=True)
+            line = f"{k:>4} {f['step_us']:>15.2f} {f['sensing_us']:>15.2f} {f['ratio']:>12.2f}x"
+            if STATIC_FRAMES:
+                line += (f" {f['all_step_us']:>21.2f} {f['all_sensing_us']:>11.2f}"
+                         f" {f['all_step_us'] / f['step_us']:>5.2f}x")
+            print(line, flush=True)
     if args.only in ("all", "stages"):
         print(f"\nthe same vector env ({args.num_envs} flocks, one thread, greedy actions) "
               "stepped stage by stage, each timed apart; µs per flock-step")

@@ -274,13 +274,17 @@ def step_batch(flocks, flights, controls, walls, targets, flight_params, ray_arg
     `settle`, flock after flock (the flocks share nothing, so the order of the stages across
     flocks does not matter). The arguments as for `advance_batch`, `settle_batch` and
     `rays.sense_steps`. The vector environment calls it once per stepping thread when every
-    flock senses with the rays."""
+    flock senses with the rays. It runs the stages' inlined bodies on records named once per
+    flock: called per flock, `settle` took some 0.5 µs more at K = 3 than its inlined body
+    (its records passed and named again; a one-off timing)."""
     clock = np.empty(1)
+    fp, sp = FlightParams(*flight_params), SenseParams(*sense_params)
+    rp = rewards.RewardParams(*reward_params)
     for b in flocks:
-        flight, target = flights[b], targets[b]
-        advance(flight, controls[b], walls[b], target, flight_params)
+        flight, target = FlightBuffers(*flights[b]), targets[b]
+        _advance(flight, controls[b], walls[b], target, fp)
         rays.sense_step(ray_arguments[b], timesteps[b], clock)
-        settle(flight, target, buffers[b], sense_params, reward_params, True)
+        _settle(flight, target, named_step(buffers[b]), sp, rp, True)
 
 
 @numba.njit(cache=True, nogil=True)

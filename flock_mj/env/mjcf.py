@@ -8,6 +8,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import mujoco
+
 from flock_mj.env.columns import FLIGHT_COLUMNS
 from flock_mj.env.uav import UavConfig
 from flock_mj.env.world import City
@@ -58,6 +60,20 @@ def _rgba(text: str, alpha: float) -> str:
     return " ".join([*text.split()[:3], _f(alpha)])
 
 
+STATIC_FRAMES = hasattr(mujoco.mjtEnableBit, "mjENBL_SLEEP")
+"""Whether this MuJoCo has the sleep flag (3.3.6 and later), which the model enables so that
+`mj_kinematics` leaves the frames of static bodies' geoms and sites as they are: the buildings
+are geoms and sites of the world body, which never moves, so each step recomputes only the
+mocap UAVs. Whatever writes a static frame's inputs (`FlockPhysics.load_city`) recomputes them
+(`physics.refresh_static`)."""
+
+
+def _option() -> str:
+    if STATIC_FRAMES:
+        return '  <option timestep="1"><flag sleep="enable"/></option>'
+    return '  <option timestep="1"/>'
+
+
 def _header(layout: ModelLayout) -> list[str]:
     side, k = layout.side, layout.num_uavs
     cx = cy = side / 2
@@ -65,7 +81,7 @@ def _header(layout: ModelLayout) -> list[str]:
     return [
         '<mujoco model="flock_city">',
         '  <compiler angle="radian"/>',
-        '  <option timestep="1"/>',
+        _option(),
         f'  <size nuserdata="{FLIGHT_COLUMNS * k}"/>',
         "  <visual>",
         '    <global offwidth="1920" offheight="1080" fovy="45"/>',

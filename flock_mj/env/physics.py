@@ -25,7 +25,7 @@ from flock_mj.env.columns import (
     HEADING,
     SPEED,
 )
-from flock_mj.env.mjcf import HIDDEN_Z, ModelLayout, build_xml, top_view_extent
+from flock_mj.env.mjcf import HIDDEN_Z, STATIC_FRAMES, ModelLayout, build_xml, top_view_extent
 from flock_mj.env.uav import UavConfig
 from flock_mj.env.world import City
 from flock_mj.errors import WorldError
@@ -165,6 +165,7 @@ class FlockPhysics(engine.Physics):
         self.episode = EpisodeGeometry.frozen(buildings, tall[:m], walls[:m], target)
         # start.mean(axis=0) as numpy computes it, without its Python wrapper
         self._d.mocap_pos[self._anchor, :2] = np.true_divide(np.add.reduce(start, 0), len(start))
+        refresh_static(self._m, self._d)
 
     def reset(self, keyframe_id: int | None = None) -> None:
         """dm_control's reset (`mj_resetData`, then `mj_forward` without actuation), with the
@@ -350,6 +351,22 @@ def sense(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     MuJoCo releases the GIL inside both calls. The reference for `rays.RaySensor`."""
     mujoco.mj_kinematics(m, d)
     mujoco.mj_sensorPos(m, d)
+
+
+_SLEEP = int(mujoco.mjtEnableBit.mjENBL_SLEEP) if STATIC_FRAMES else 0
+
+
+def refresh_static(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+    """Every body, geom and site frame recomputed (`mj_kinematics` with the sleep flag off for
+    the call): what must follow a write into the model's static geometry (a city), as the
+    kinematics of a step leave static frames as they are (`mjcf.STATIC_FRAMES`)."""
+    opt = m.opt
+    saved = opt.enableflags
+    opt.enableflags = saved & ~_SLEEP
+    try:
+        mujoco.mj_kinematics(m, d)
+    finally:
+        opt.enableflags = saved
 
 
 @functools.lru_cache(maxsize=16)

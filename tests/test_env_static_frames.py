@@ -1,0 +1,120 @@
+"""Static frames: the model enables MuJoCo's sleep flag, under which `mj_kinematics` leaves the
+frames of static bodies (the world body's buildings, low-building sites and target) as they
+are and recomputes the mocap UAVs and the camera anchor only. Every write of a new city
+recomputes them all (`physics.refresh_static`). Against a twin whose model has the flag off
+(every frame recomputed at every call): the same observations, rewards and step types, and
+the same body, geom, site and camera frames, bit for bit, over resets, steps, copies and
+pickles; and the same pixels."""
+
+from __future__ import annotations
+
+import pickle
+
+import mujoco
+import numpy as np
+import pytest
+
+import flock_mj
+from flock_mj.env import physics as flock_physics
+from flock_mj.env.mjcf import STATIC_FRAMES
+from flock_mj.env.suite import FlockEnvironment
+
+pytestmark = pytest.mark.skipif(not STATIC_FRAMES, reason="this MuJoCo has no sleep flag")
+
+_SLEEP = int(mujoco.mjtEnableBit.mjENBL_SLEEP) if STATIC_FRAMES else 0
+_FRAMES = ("xpos", "xquat", "xmat", "xipos", "ximat", "geom_xpos", "geom_xmat", "site_xpos",
+           "site_xmat", "cam_xpos", "cam_xmat", "light_xpos", "light_xdir")
+
+
+def _twins(task: str, k: int, seed: int) -> tuple[FlockEnvironment, FlockEnvironment]:
+    """The environment as shipped, and the same one with the sleep flag off in its model."""
+    fast = flock_mj.load(task, {"num_uavs": k, "random": seed})
+    full = flock_mj.load(task, {"num_uavs": k, "random": seed})
+    assert fast.physics.model.ptr.opt.enableflags & _SLEEP
+    full.physics.model.ptr.opt.enableflags &= ~_SLEEP
+    return fast, full
+
+
+def _assert_same_frames(a: mujoco.MjData, b: mujoco.MjData) -> None:
+    for name in _FRAMES:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), name)
+
+
+@pytest.mark.parametrize(("task", "k"), [("navigate", 3), ("navigate", 20),
+                                         ("navigate_open", 7)])
+def test_episodes_and_frames_equal_those_of_full_kinematics(task: str, k: int) -> None:
+    fast, full = _twins(task, k, seed=4)
+    rng = np.random.default_rng(k)
+    resets = 0
+    for _ in range(4):  # each reset writes a new city into the compiled model
+        ts_fast, ts_full = fast.reset(), full.reset()
+        resets += 1
+        _assert_same_frames(fast.physics.data.ptr, full.physics.data.ptr)
+        for _ in range(40):
+            action = np.stack([rng.uniform(-0.4, 0.4, k), rng.uniform(-1.0, 1.0, k)], axis=1)
+            ts_fast, ts_full = fast.step(action), full.step(action)
+            for key, value in ts_full.observation.items():
+                np.testing.assert_array_equal(ts_fast.observation[key], value, key)
+            np.testing.assert_array_equal(ts_fast.reward, ts_full.reward)
+            assert ts_fast.step_type == ts_full.step_type
+            _assert_same_frames(fast.physics.data.ptr, full.physics.data.ptr)
+            if ts_full.last():
+                break
+    assert resets == 4
+
+
+def test_a_step_leaves_static_frames_as_they_are_and_a_city_write_renews_them() -> None:
+    """What the speed rests on, and what correctness needs beside it: with the flag on, a
+    step's kinematics do not touch a building's frame (MuJoCo skips static bodies); a new
+    city recomputes it."""
+    env = flock_mj.load("navigate", {"num_uavs": 3, "random": 1})
+    env.reset()
+    d = env.physics.data.ptr
+    first = env.physics.model.ptr.geom("building_0").id
+    poisoned = d.geom_xpos[first].copy() + 1.0
+    d.geom_xpos[first] = poisoned
+    env.step(np.zeros((3, 2)))
+    np.testing.assert_array_equal(d.geom_xpos[first], poisoned)
+    env.reset()
+    np.testing.assert_array_equal(d.geom_xpos[first], env.physics.model.ptr.geom_pos[first])
+
+
+def test_copies_and_pickles_carry_fresh_frames() -> None:
+    fast, full = _twins("navigate", 7, seed=2)
+    fast.reset()
+    full.reset()
+    action = np.tile([0.1, 1.0], (7, 1))
+    for _ in range(5):
+        fast.step(action)
+        full.step(action)
+    for twin in (fast.physics.copy(), pickle.loads(pickle.dumps(fast.physics))):
+        assert twin.model.ptr.opt.enableflags & _SLEEP
+        twin.step()
+        full_twin = full.physics.copy()
+        full_twin.step()
+        _assert_same_frames(twin.data.ptr, full_twin.data.ptr)
+        np.testing.assert_array_equal(twin.raw_rangefinders(), full_twin.raw_rangefinders())
+
+
+def test_refresh_static_restores_the_flag() -> None:
+    env = flock_mj.load("navigate", {"num_uavs": 3, "random": 0})
+    m = env.physics.model.ptr
+    before = m.opt.enableflags
+    flock_physics.refresh_static(m, env.physics.data.ptr)
+    assert m.opt.enableflags == before
+
+
+@pytest.mark.gl
+def test_the_same_pixels_as_with_full_kinematics() -> None:
+    fast, full = _twins("navigate", 7, seed=3)
+    fast.reset()
+    full.reset()
+    action = np.tile([0.05, 1.0], (7, 1))
+    for _ in range(8):
+        fast.step(action)
+        full.step(action)
+    for camera in ("top", "follow"):
+        a = fast.physics.render(120, 160, camera_id=camera)
+        b = full.physics.render(120, 160, camera_id=camera)
+        assert a.std() > 0  # a frame that shows something
+        np.testing.assert_array_equal(a, b)
