@@ -109,18 +109,18 @@ def _slots(i, pos, flight, wi, protocol_two, neighbours, neighbour_dist
     best_l, best_r, jl, jr = INF, INF, -1, -1
     square_l, square_r = INF, INF
     for j in range(pos.shape[0]):
-        if j == i or finished(flight, j):
-            continue
         dx, dy = pos[j, 0] - xi, pos[j, 1] - yi
         square = dx * dx + dy * dy
-        if not protocol_two and cw * dy - sw * dx > 0.0:
-            if square < square_l:
-                d = math.sqrt(square)
+        left = not protocol_two and cw * dy - sw * dx > 0.0
+        # One rarely taken branch per pair: the side picks the bound (a select), and only a
+        # UAV below it is looked at further (the side's branch mispredicted about every
+        # other pair: 1.2x slower at K = 50, a one-off timing).
+        if square < (square_l if left else square_r) and j != i and not finished(flight, j):
+            d = math.sqrt(square)
+            if left:
                 if d < best_l:
                     best_l, jl, square_l = d, j, square
-        elif square < square_r:
-            d = math.sqrt(square)
-            if d < best_r:
+            elif d < best_r:
                 best_r, jr, square_r = d, j, square
     if protocol_two:
         best_l, jl, best_r, jr = best_r, jr, INF, -1
