@@ -79,6 +79,19 @@ def test_a_step_leaves_static_frames_as_they_are_and_a_city_write_renews_them() 
     np.testing.assert_array_equal(d.geom_xpos[first], env.physics.model.ptr.geom_pos[first])
 
 
+def test_forward_recomputes_a_building_moved_by_hand() -> None:
+    """dm_control's way to change a model: write into it, then `physics.forward()`."""
+    env = flock_mj.load("navigate", {"num_uavs": 3, "random": 1})
+    env.reset()
+    physics = env.physics
+    first = physics.model.ptr.geom("building_0").id
+    physics.named.model.geom_pos["building_0", :2] += 7.0
+    physics.forward()
+    np.testing.assert_array_equal(physics.data.ptr.geom_xpos[first],
+                                  physics.model.ptr.geom_pos[first])
+    assert physics.model.ptr.opt.enableflags & _SLEEP
+
+
 def test_copies_and_pickles_carry_fresh_frames() -> None:
     fast, full = _twins("navigate", 7, seed=2)
     fast.reset()

@@ -65,7 +65,7 @@ STATIC_FRAMES = hasattr(mujoco.mjtEnableBit, "mjENBL_SLEEP")
 `mj_kinematics` leaves the frames of static bodies' geoms and sites as they are: the buildings
 are geoms and sites of the world body, which never moves, so each step recomputes only the
 mocap UAVs. Whatever writes a static frame's inputs (`FlockPhysics.load_city`) recomputes them
-(`physics.refresh_static`)."""
+(`physics.refresh_static`), and so does `FlockPhysics.forward()`."""
 
 
 def _option() -> str:

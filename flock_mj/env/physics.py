@@ -71,6 +71,11 @@ class FlockPhysics(engine.Physics):
     The model is compiled once per `ModelLayout`; `load_city` writes each new city into its
     building slots. `copy()` and pickling keep everything (the episode's geometry, the
     controls and the last step's outcomes travel with them).
+
+    A step recomputes the frames of the mocap bodies only (`mjcf.STATIC_FRAMES`); a new city,
+    `forward()` and `refresh_static` recompute every frame. After writing into the model's
+    geometry by hand, call `forward()` before stepping, as after any change to a dm_control
+    model.
     """
 
     layout: ModelLayout
@@ -256,6 +261,19 @@ class FlockPhysics(engine.Physics):
         self._quat[:, 3] = np.sin(half)
         self._state[:, HEADING] = headings
         self._state[:, SPEED] = speeds
+
+    def forward(self) -> None:
+        """dm_control's `mj_forward`, with every frame recomputed (the sleep flag off for the
+        call, as `refresh_static` does): after a write into the model's geometry by hand
+        (`physics.named.model.geom_pos[...] = ...`), `forward()` leaves no stale frame, as in
+        any dm_control physics; a step recomputes only the mocap bodies'."""
+        opt = self._m.opt if getattr(self, "_m", None) is not None else self.model.ptr.opt
+        saved = opt.enableflags
+        opt.enableflags = saved & ~_SLEEP
+        try:
+            super().forward()
+        finally:
+            opt.enableflags = saved
 
     def move_camera_anchor(self, xy: np.ndarray) -> None:
         """Moves the `follow` camera's anchor body to `xy` (2,) metres at flight altitude."""
