@@ -18,6 +18,7 @@ import flock_mj
 from flock_mj.env import physics as flock_physics
 from flock_mj.env.mjcf import STATIC_FRAMES
 from flock_mj.env.suite import FlockEnvironment
+from flock_mj.viz.rendering import FlockRenderer
 
 pytestmark = pytest.mark.skipif(not STATIC_FRAMES, reason="this MuJoCo has no sleep flag")
 
@@ -109,25 +110,73 @@ def test_copies_and_pickles_carry_fresh_frames() -> None:
         np.testing.assert_array_equal(twin.raw_rangefinders(), full_twin.raw_rangefinders())
 
 
-def test_refresh_static_restores_the_flag() -> None:
+def test_refresh_static_recomputes_and_restores_the_flag() -> None:
     env = flock_mj.load("navigate", {"num_uavs": 3, "random": 0})
-    m = env.physics.model.ptr
+    env.reset()
+    m, d = env.physics.model.ptr, env.physics.data.ptr
+    first = m.geom("building_0").id
+    d.geom_xpos[first] += 3.0
     before = m.opt.enableflags
-    flock_physics.refresh_static(m, env.physics.data.ptr)
+    flock_physics.refresh_static(m, d)
+    np.testing.assert_array_equal(d.geom_xpos[first], m.geom_pos[first])
     assert m.opt.enableflags == before
+    with pytest.raises(RuntimeError), flock_physics.every_frame(m):
+        assert not m.opt.enableflags & _SLEEP
+        raise RuntimeError("inside the block")
+    assert m.opt.enableflags == before
+
+
+def test_a_change_written_inside_the_reset_context_is_recomputed() -> None:
+    """dm_control's way to change a model at a reset (a task's `initialize_episode`): the
+    writes inside `reset_context()` are followed by `after_reset`, which must see them."""
+    fast, full = _twins("navigate", 20, seed=6)
+    for env in (fast, full):
+        env.reset()
+        physics = env.physics
+        with physics.reset_context():
+            env.task.initialize_episode(physics)
+            physics.named.model.geom_pos[[f"building_{j}" for j in range(120)], 0] += 15.0
+    _assert_same_frames(fast.physics.data.ptr, full.physics.data.ptr)
+    first = fast.physics.model.ptr.geom("building_0").id
+    np.testing.assert_array_equal(fast.physics.data.ptr.geom_xpos[first],
+                                  fast.physics.model.ptr.geom_pos[first])
+    np.testing.assert_array_equal(fast.physics.raw_rangefinders(),
+                                  full.physics.raw_rangefinders())
+
+
+def test_camlight_within_every_frame_recomputes_a_camera_or_light_moved_by_hand() -> None:
+    env = flock_mj.load("navigate", {"num_uavs": 3, "random": 0})
+    env.reset()
+    m, d = env.physics.model.ptr, env.physics.data.ptr
+    top, sun = m.camera("top").id, 0
+    m.cam_pos[top, 2] += 100.0
+    m.light_pos[sun, 2] += 50.0
+    with flock_physics.every_frame(m):
+        mujoco.mj_camlight(m, d)
+    assert d.cam_xpos[top, 2] == m.cam_pos[top, 2]
+    assert d.light_xpos[sun, 2] == m.light_pos[sun, 2]
 
 
 @pytest.mark.gl
 def test_the_same_pixels_as_with_full_kinematics() -> None:
+    """The project's renderer (both views, the follow camera on the flock, rays drawn) over
+    steps and a reset."""
     fast, full = _twins("navigate", 7, seed=3)
     fast.reset()
     full.reset()
+    renderers = [FlockRenderer(env.physics, camera="both", width=160, height=120,
+                               show_rays=True) for env in (fast, full)]
     action = np.tile([0.05, 1.0], (7, 1))
-    for _ in range(8):
-        fast.step(action)
-        full.step(action)
-    for camera in ("top", "follow"):
-        a = fast.physics.render(120, 160, camera_id=camera)
-        b = full.physics.render(120, 160, camera_id=camera)
-        assert a.std() > 0  # a frame that shows something
-        np.testing.assert_array_equal(a, b)
+    try:
+        for t in range(8):
+            if t == 5:
+                fast.reset()
+                full.reset()
+            fast.step(action)
+            full.step(action)
+            a, b = (r.frame() for r in renderers)
+            assert a.std() > 0  # a frame that shows something
+            np.testing.assert_array_equal(a, b)
+    finally:
+        for r in renderers:
+            r.close()

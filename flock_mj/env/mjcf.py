@@ -61,7 +61,7 @@ def _rgba(text: str, alpha: float) -> str:
 
 
 STATIC_FRAMES = hasattr(mujoco.mjtEnableBit, "mjENBL_SLEEP")
-"""Whether this MuJoCo has the sleep flag (3.3.6 and later), which the model enables so that
+"""Whether this MuJoCo has the sleep flag (3.4 and later), which the model enables so that
 `mj_kinematics` leaves the frames of static bodies' geoms and sites as they are: the buildings
 are geoms and sites of the world body, which never moves, so each step recomputes only the
 mocap UAVs. Whatever writes a static frame's inputs (`FlockPhysics.load_city`) recomputes them

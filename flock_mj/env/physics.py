@@ -4,9 +4,11 @@ cities written into a model compiled once.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import mujoco
@@ -73,9 +75,9 @@ class FlockPhysics(engine.Physics):
     controls and the last step's outcomes travel with them).
 
     A step recomputes the frames of the mocap bodies only (`mjcf.STATIC_FRAMES`); a new city,
-    `forward()` and `refresh_static` recompute every frame. After writing into the model's
-    geometry by hand, call `forward()` before stepping, as after any change to a dm_control
-    model.
+    a reset, `forward()` and `refresh_static` recompute every frame. After writing into the
+    model's geometry, cameras or lights by hand outside a reset, call `forward()` before
+    stepping, as after any change to a dm_control model.
     """
 
     layout: ModelLayout
@@ -245,10 +247,14 @@ class FlockPhysics(engine.Physics):
         _count_sensing_switch()
 
     def after_reset(self) -> None:
-        if getattr(self, "_d", None) is None:  # runs before `attach` too
-            sense(self.model.ptr, self.data.ptr)
-        else:
-            self.sense()
+        """Senses at the new start with every frame recomputed (`every_frame`), as dm_control's
+        own `after_reset` runs `forward()`: whatever the reset context wrote into the model (a
+        new city, or a task's own change after it) leaves no stale frame."""
+        with every_frame(self.model.ptr):
+            if getattr(self, "_d", None) is None:  # runs before `attach` too
+                sense(self.model.ptr, self.data.ptr)
+            else:
+                self.sense()
 
     def set_uav_state(
         self, positions: np.ndarray, headings: np.ndarray, speeds: np.ndarray
@@ -267,13 +273,8 @@ class FlockPhysics(engine.Physics):
         call, as `refresh_static` does): after a write into the model's geometry by hand
         (`physics.named.model.geom_pos[...] = ...`), `forward()` leaves no stale frame, as in
         any dm_control physics; a step recomputes only the mocap bodies'."""
-        opt = self._m.opt if getattr(self, "_m", None) is not None else self.model.ptr.opt
-        saved = opt.enableflags
-        opt.enableflags = saved & ~_SLEEP
-        try:
+        with every_frame(self.model.ptr):
             super().forward()
-        finally:
-            opt.enableflags = saved
 
     def move_camera_anchor(self, xy: np.ndarray) -> None:
         """Moves the `follow` camera's anchor body to `xy` (2,) metres at flight altitude."""
@@ -374,17 +375,30 @@ def sense(m: mujoco.MjModel, d: mujoco.MjData) -> None:
 _SLEEP = int(mujoco.mjtEnableBit.mjENBL_SLEEP) if STATIC_FRAMES else 0
 
 
-def refresh_static(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-    """Every body, geom and site frame recomputed (`mj_kinematics` with the sleep flag off for
-    the call): what must follow a write into the model's static geometry (a city), as the
-    kinematics of a step leave static frames as they are (`mjcf.STATIC_FRAMES`)."""
+@contextlib.contextmanager
+def every_frame(m: mujoco.MjModel) -> Iterator[None]:
+    """Within the block, MuJoCo recomputes every frame, static bodies' too: the sleep flag is
+    off in `m` (`mjcf.STATIC_FRAMES`), and back as it was after. For whatever follows a write
+    into a static body's geometry, camera or light (`refresh_static`, `FlockPhysics.forward`
+    and `after_reset`, the renderer's `mj_camlight`).
+
+    It writes `m.opt.enableflags`: two threads that share one model (`copy(share_model=True)`)
+    could leave the flag off, which costs speed only."""
     opt = m.opt
     saved = opt.enableflags
     opt.enableflags = saved & ~_SLEEP
     try:
-        mujoco.mj_kinematics(m, d)
+        yield
     finally:
         opt.enableflags = saved
+
+
+def refresh_static(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+    """Every body, geom and site frame recomputed (`mj_kinematics` within `every_frame`): what
+    must follow a write into the model's static geometry (a city), as the kinematics of a step
+    leave static frames as they are (`mjcf.STATIC_FRAMES`)."""
+    with every_frame(m):
+        mujoco.mj_kinematics(m, d)
 
 
 @functools.lru_cache(maxsize=16)

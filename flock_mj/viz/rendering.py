@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from flock_mj.env.physics import FlockPhysics
+from flock_mj.env.physics import FlockPhysics, every_frame
 from flock_mj.env.suite import TIME_LIMIT, FlockEnvironment
 from flock_mj.env.task import Outcome
 from flock_mj.errors import ConfigError
@@ -129,7 +129,8 @@ class FlockRenderer:
         if any(v.camera == "follow" for v in self._views):
             ph.move_camera_anchor(pos[active, :2].mean(axis=0) if active.any()
                                   else pos[:, :2].mean(axis=0))
-        mujoco.mj_camlight(self._m, self._d)  # camera poses: neither sense() nor reset sets them
+        with every_frame(self._m):  # camera and light poses, world-body ones too
+            mujoco.mj_camlight(self._m, self._d)  # neither sense() nor a step sets them
         headings = ph.uav_headings()
         rays = ray_segments(ph, self._d, self._rf_sites) if self._show_rays else None
         for view in self._views:
