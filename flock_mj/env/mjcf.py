@@ -64,8 +64,9 @@ STATIC_FRAMES = hasattr(mujoco.mjtEnableBit, "mjENBL_SLEEP")
 """Whether this MuJoCo has the sleep flag (3.4 and later), which the model enables so that
 `mj_kinematics` leaves the frames of static bodies' geoms and sites as they are: the buildings
 are geoms and sites of the world body, which never moves, so each step recomputes only the
-mocap UAVs. Whatever writes a static frame's inputs (`FlockPhysics.load_city`) recomputes them
-(`physics.refresh_static`), and so does `FlockPhysics.forward()`."""
+mocap UAVs. Every frame is recomputed where the model may have changed (`physics.every_frame`):
+each city written (`FlockPhysics.load_city`), each reset's sensing, `FlockPhysics.forward()` and
+the renderer's camera update."""
 
 
 def _option() -> str:

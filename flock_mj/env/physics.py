@@ -269,10 +269,10 @@ class FlockPhysics(engine.Physics):
         self._state[:, SPEED] = speeds
 
     def forward(self) -> None:
-        """dm_control's `mj_forward`, with every frame recomputed (the sleep flag off for the
-        call, as `refresh_static` does): after a write into the model's geometry by hand
-        (`physics.named.model.geom_pos[...] = ...`), `forward()` leaves no stale frame, as in
-        any dm_control physics; a step recomputes only the mocap bodies'."""
+        """dm_control's `mj_forward`, with every frame recomputed (within `every_frame`):
+        after a write into the model's geometry by hand (`physics.named.model.geom_pos[...] =
+        ...`), `forward()` leaves no stale frame, as in any dm_control physics; a step
+        recomputes only the mocap bodies'."""
         with every_frame(self.model.ptr):
             super().forward()
 
