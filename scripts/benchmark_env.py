@@ -234,12 +234,15 @@ def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed:
     sensing_timed(20)
     per_round = max(steps // num_envs // rounds, 2)
     times = np.zeros(4)  # step, sensing; then both with every frame recomputed
-    for _ in range(rounds):
-        times[:2] += steps_timed(per_round), sensing_timed(per_round)
-        if STATIC_FRAMES:
-            _static_frames(venv, False)
-            times[2:] += steps_timed(per_round), sensing_timed(per_round)
-            _static_frames(venv, True)
+    for r in range(rounds):
+        # as shipped first in even rounds, every frame first in odd ones
+        for shipped in (True, False) if r % 2 == 0 else (False, True):
+            if not (shipped or STATIC_FRAMES):
+                continue
+            _static_frames(venv, shipped)
+            at = slice(0, 2) if shipped else slice(2, 4)
+            times[at] += steps_timed(per_round), sensing_timed(per_round)
+        _static_frames(venv, True)
     venv.close()
     us = 1e6 * times / (per_round * rounds * num_envs)
     return {"step_us": us[0], "sensing_us": us[1], "ratio": us[0] / us[1],
@@ -250,6 +253,8 @@ def _static_frames(venv: FlockVectorEnv, on: bool) -> None:
     """Sets MuJoCo's sleep flag in every flock's model: on, as shipped, a step's kinematics
     leave the static frames as they are (`mjcf.STATIC_FRAMES`); off, they recompute every
     frame, as before the flag was set."""
+    if not STATIC_FRAMES:
+        return
     bit = int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     for env in venv.envs:
         opt = env.physics.model.ptr.opt
@@ -391,9 +396,10 @@ def main() -> None:
               "kernel its step runs (same flocks, back to back), greedy actions, restarts left "
               "out; µs per flock-step")
         if STATIC_FRAMES:
-            print("every frame: the same, interleaved, with MuJoCo's sleep flag off, so that "
-                  "the kinematics recompute the static buildings' frames too (before "
-                  "mjcf.STATIC_FRAMES); gain: that step over the step as shipped")
+            print("every frame: the same, interleaved (each first in every other round), with "
+                  "MuJoCo's sleep flag off, so that the kinematics recompute the static "
+                  "buildings' frames too (before mjcf.STATIC_FRAMES); gain: that step over the "
+                  "step as shipped")
         header = (f"{'K':>4} {'vector step µs':>15} {'its sensing µs':>15} {'step/sensing':>13}"
                   + (f" {'every frame: step µs':>21} {'sensing µs':>11} {'gain':>6}"
                      if STATIC_FRAMES else ""))
