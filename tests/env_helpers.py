@@ -21,6 +21,19 @@ def make(task: str = "navigate_open", seed: int = 0, **task_kwargs: Any) -> Floc
     return env
 
 
+def assert_same_time_step(a: Any, b: Any) -> None:
+    """Two dm_env time steps are the same to the bit: step type, every observation key and
+    value, and the reward (None at a reset)."""
+    assert a.step_type == b.step_type
+    assert set(a.observation) == set(b.observation)
+    for key, value in b.observation.items():
+        np.testing.assert_array_equal(a.observation[key], value, key)
+    if b.reward is None:
+        assert a.reward is None
+    else:
+        np.testing.assert_array_equal(a.reward, b.reward)
+
+
 def teleport(
     env: FlockEnvironment,
     positions: ArrayLike,

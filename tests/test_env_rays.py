@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from env_helpers import assert_same_time_step
 from numba.typed import List
 
 import flock_mj
@@ -35,10 +36,7 @@ def test_rays_equal_the_rangefinder_sensors_over_cities_and_steps(k: int) -> Non
                 ts_fast, ts_ref = fast.reset(), ref.reset()
             action = np.stack([rng.uniform(-0.4, 0.4, k), rng.uniform(-1.0, 1.0, k)], axis=1)
             ts_fast, ts_ref = fast.step(action), ref.step(action)
-            for key, value in ts_ref.observation.items():
-                np.testing.assert_array_equal(ts_fast.observation[key], value, key)
-            np.testing.assert_array_equal(ts_fast.reward, ts_ref.reward)
-            assert ts_fast.step_type == ts_ref.step_type
+            assert_same_time_step(ts_fast, ts_ref)
             # The sensors' own readings: a hit closer than the range, bit for bit; a hit at or
             # beyond it the sensor reads as the range, the rays (culled) as -1.
             sensors = ref.physics.data.sensordata.reshape(k, -1)

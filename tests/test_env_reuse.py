@@ -7,6 +7,7 @@ import pickle
 
 import numpy as np
 import pytest
+from env_helpers import assert_same_time_step
 
 import flock_mj
 from flock_mj.env.mjcf import build_xml
@@ -24,14 +25,6 @@ def _actions(seed: int, k: int, steps: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     return np.stack([rng.uniform(-0.3, 0.3, (steps, k)), rng.uniform(-0.4, 0.6, (steps, k))],
                     axis=-1)
-
-
-def _assert_same(ts_a, ts_b) -> None:
-    assert ts_a.step_type == ts_b.step_type
-    for key in ts_a.observation:
-        np.testing.assert_array_equal(ts_a.observation[key], ts_b.observation[key], key)
-    if ts_a.reward is not None:
-        np.testing.assert_array_equal(ts_a.reward, ts_b.reward)
 
 
 @pytest.mark.parametrize("num_uavs", [3, 7])
@@ -55,12 +48,12 @@ def test_reused_model_equals_freshly_compiled_for_500_steps(num_uavs: int) -> No
     for f in MODEL_FIELDS:  # writing the city reproduces what the compiler derived
         np.testing.assert_array_equal(getattr(physics.model.ptr, f), compiled[f], f)
         np.testing.assert_array_equal(getattr(reused.physics.model.ptr, f), compiled[f], f)
-    _assert_same(ts_reused, ts_fresh)
+    assert_same_time_step(ts_reused, ts_fresh)
     # 500 steps, across episode ends: later episodes write new cities into both models.
     episodes = 1
     for action in _actions(3, num_uavs, 500):
         ts_reused, ts_fresh = reused.step(action), fresh.step(action)
-        _assert_same(ts_reused, ts_fresh)
+        assert_same_time_step(ts_reused, ts_fresh)
         episodes += ts_reused.first()
     assert episodes >= 2
 
@@ -85,7 +78,7 @@ def test_each_physics_of_a_layout_is_its_own_copy_of_one_compile() -> None:
 
 def _continue_identically(a: FlockEnvironment, b: FlockEnvironment, k: int) -> None:
     for action in _actions(5, k, 30):
-        _assert_same(a.step(action), b.step(action))
+        assert_same_time_step(a.step(action), b.step(action))
 
 
 @pytest.mark.parametrize("how", ["copy", "pickle"])
@@ -115,4 +108,4 @@ def test_pickled_environment_continues_mid_episode() -> None:
     _continue_identically(env, twin, 5)
     # and into the next episodes: the cities' random state travelled too
     for _ in range(2):
-        _assert_same(env.reset(), twin.reset())
+        assert_same_time_step(env.reset(), twin.reset())

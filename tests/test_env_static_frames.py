@@ -13,6 +13,7 @@ import pickle
 import mujoco
 import numpy as np
 import pytest
+from env_helpers import assert_same_time_step
 
 import flock_mj
 from flock_mj.env import physics as flock_physics
@@ -54,10 +55,7 @@ def test_episodes_and_frames_equal_those_of_full_kinematics(task: str, k: int) -
         for _ in range(40):
             action = np.stack([rng.uniform(-0.4, 0.4, k), rng.uniform(-1.0, 1.0, k)], axis=1)
             ts_fast, ts_full = fast.step(action), full.step(action)
-            for key, value in ts_full.observation.items():
-                np.testing.assert_array_equal(ts_fast.observation[key], value, key)
-            np.testing.assert_array_equal(ts_fast.reward, ts_full.reward)
-            assert ts_fast.step_type == ts_full.step_type
+            assert_same_time_step(ts_fast, ts_full)
             _assert_same_frames(fast.physics.data.ptr, full.physics.data.ptr)
             if ts_full.last():
                 break
