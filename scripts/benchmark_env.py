@@ -234,15 +234,13 @@ def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed:
     sensing_timed(20)
     per_round = max(steps // num_envs // rounds, 2)
     times = np.zeros(4)  # step, sensing; then both with every frame recomputed
+    # as shipped first in even rounds, every frame first in odd ones
+    orders = ((True, False), (False, True)) if STATIC_FRAMES else ((True,),)
     for r in range(rounds):
-        # as shipped first in even rounds, every frame first in odd ones
-        for shipped in (True, False) if r % 2 == 0 else (False, True):
-            if not (shipped or STATIC_FRAMES):
-                continue
+        for shipped in orders[r % len(orders)]:
             _static_frames(venv, shipped)
             at = slice(0, 2) if shipped else slice(2, 4)
             times[at] += steps_timed(per_round), sensing_timed(per_round)
-        _static_frames(venv, True)
     venv.close()
     us = 1e6 * times / (per_round * rounds * num_envs)
     return {"step_us": us[0], "sensing_us": us[1], "ratio": us[0] / us[1],
@@ -252,7 +250,7 @@ def benchmark_floor(num_uavs: int, num_envs: int, steps: int, rounds: int, seed:
 def _static_frames(venv: FlockVectorEnv, on: bool) -> None:
     """Sets MuJoCo's sleep flag in every flock's model: on, as shipped, a step's kinematics
     leave the static frames as they are (`mjcf.STATIC_FRAMES`); off, they recompute every
-    frame, as before the flag was set."""
+    frame, as before the flag was set. Nothing to set where MuJoCo has no such flag."""
     if not STATIC_FRAMES:
         return
     bit = int(mujoco.mjtEnableBit.mjENBL_SLEEP)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import dm_env
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -21,7 +22,7 @@ def make(task: str = "navigate_open", seed: int = 0, **task_kwargs: Any) -> Floc
     return env
 
 
-def assert_same_time_step(a: Any, b: Any) -> None:
+def assert_same_time_step(a: dm_env.TimeStep, b: dm_env.TimeStep) -> None:
     """Two dm_env time steps are the same to the bit: step type, every observation key and
     value, and the reward (None at a reset)."""
     assert a.step_type == b.step_type
