@@ -202,6 +202,35 @@ def test_rays_and_no_trail_still_render(tmp_path: Path) -> None:
     assert len(_frames(path)) == 4
 
 
+def _poison_free_slots(renderer: FlockRenderer, rng: np.random.Generator) -> None:
+    """Writes garbage into the fields of every scene slot that `mjv_initGeom` leaves as they
+    were, as a fresh scene's unzeroed memory may hold."""
+    for view in renderer._views:
+        for g in view.geoms:
+            g.objtype, g.objid, g.segid = (int(v) for v in rng.integers(-5, 30, 3))
+            g.category, g.transparent = int(rng.choice([1, 2, 4])), int(rng.integers(0, 2))
+            g.camdist = float(rng.uniform(0.0, 1e3))
+
+
+def test_frames_do_not_depend_on_what_the_scenes_memory_held() -> None:
+    """Two renderers of one state give the same pixels, one of them with garbage in its
+    scene's slots (before the overlays set every field, 2 to 9 pixels differed)."""
+    env = _env("navigate", k=7, seed=3)
+    env.reset()
+    clean, dirty = (FlockRenderer(env.physics, camera="both", width=W, height=H,
+                                  show_rays=True) for _ in range(2))
+    _poison_free_slots(dirty, np.random.default_rng(0))
+    try:
+        for _ in range(4):
+            env.step(np.tile([0.05, 1.0], (7, 1)))
+            a, b = clean.frame(), dirty.frame()
+            assert a.std() > 0
+            np.testing.assert_array_equal(a, b)
+    finally:
+        clean.close()
+        dirty.close()
+
+
 def test_caption_counts_the_outcome() -> None:
     outcome = Outcome(arrived=np.array([True, False, False, True]),
                       crashed=np.array([False, True, False, False]),

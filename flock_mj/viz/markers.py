@@ -5,11 +5,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from flock_mj.env.physics import FlockPhysics
-from flock_mj.viz.views import CYLINDER, EYE, SPHERE, TopCamera, line, uav_rgba
+from flock_mj.viz.views import CYLINDER, EYE, SPHERE, TopCamera, line, overlay_geom, uav_rgba
 
 MARKER_RADIUS = 6.0
 """Top view: each UAV is an opaque disc of this radius (m) in its colour (a UAV site is ~5 m),
@@ -57,8 +56,8 @@ def top_markers(geoms: Any, i: int, top: TopCamera, radius: float, pos: np.ndarr
         for u in range(k):
             alpha = opacity * fade[u]
             colour = uav_rgba(u, alpha) if rgba is None else rgba * [1, 1, 1, alpha]
-            mujoco.mjv_initGeom(geoms[i], CYLINDER, np.array([size * scale[u], 0.1, 0.0]),
-                                centre[u], EYE, colour)
+            overlay_geom(geoms[i], CYLINDER, np.array([size * scale[u], 0.1, 0.0]),
+                         centre[u], EYE, colour)
             geoms[i].specular = 0.0  # true colours: the sun's highlight would add ~18/255
             i += 1
     for u in range(k):
@@ -72,8 +71,8 @@ def follow_markers(geoms: Any, i: int, pos: np.ndarray, active: np.ndarray) -> i
     """Writes a sphere over each UAV from scene geom i on; returns the next free index."""
     centre = pos + np.array([0.0, 0.0, 3.5])
     for u in range(len(pos)):
-        mujoco.mjv_initGeom(geoms[i], SPHERE, np.full(3, FOLLOW_MARKER_RADIUS), centre[u], EYE,
-                            uav_rgba(u, 1.0 if active[u] else FADED))
+        overlay_geom(geoms[i], SPHERE, np.full(3, FOLLOW_MARKER_RADIUS), centre[u], EYE,
+                     uav_rgba(u, 1.0 if active[u] else FADED))
         geoms[i].specular = 0.0
         i += 1
     return i

@@ -41,9 +41,28 @@ def uav_rgba(u: int, alpha: float = 1.0) -> np.ndarray:
     return np.array([*uav_colour(u), alpha], np.float32)
 
 
+def overlay_geom(geom: Any, kind: int, size: np.ndarray, pos: np.ndarray, mat: np.ndarray,
+                 rgba: np.ndarray) -> None:
+    """Makes the scene geom `geom` an overlay of type `kind`: `mjv_initGeom`, and every field
+    that it leaves as it was.
+
+    `mjv_initGeom` does not set objtype, objid, category, segid, transparent or camdist, and a
+    scene slot beyond `update_scene`'s geoms holds whatever its memory held (a fresh scene is
+    not zeroed). `mjr_render` reads objtype, so a stale value changed a few pixels from one
+    renderer to the next: the same state gave different frames.
+    """
+    mujoco.mjv_initGeom(geom, kind, size, pos, mat, rgba)
+    geom.objtype = mujoco.mjtObj.mjOBJ_UNKNOWN
+    geom.objid = -1
+    geom.category = mujoco.mjtCatBit.mjCAT_DECOR
+    geom.segid = -1
+    geom.transparent = int(rgba[3] < 1.0)
+    geom.camdist = 0.0
+
+
 def line(geom: Any, a: np.ndarray, b: np.ndarray, width: float, rgba: np.ndarray) -> None:
     """Makes `geom` a line from a to b (world, metres), `width` pixels wide."""
-    mujoco.mjv_initGeom(geom, LINE, _ZERO, _ZERO, EYE, rgba)
+    overlay_geom(geom, LINE, _ZERO, _ZERO, EYE, rgba)
     mujoco.mjv_connector(geom, LINE, width, np.asarray(a, float), np.asarray(b, float))
 
 
