@@ -202,24 +202,28 @@ def test_rays_and_no_trail_still_render(tmp_path: Path) -> None:
     assert len(_frames(path)) == 4
 
 
-def _poison_free_slots(renderer: FlockRenderer, rng: np.random.Generator) -> None:
-    """Writes garbage into the fields of every scene slot that `mjv_initGeom` leaves as they
-    were, as a fresh scene's unzeroed memory may hold."""
-    for view in renderer._views:
-        for g in view.geoms:
+class _UnzeroedRenderer(mujoco.Renderer):
+    """A MuJoCo renderer whose fresh scene holds garbage, as unzeroed memory may, in the
+    fields of every geom slot that `mjv_initGeom` leaves as they were."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        rng = np.random.default_rng(0)
+        for g in self.scene.geoms:
             g.objtype, g.objid, g.segid = (int(v) for v in rng.integers(-5, 30, 3))
             g.category, g.transparent = int(rng.choice([1, 2, 4])), int(rng.integers(0, 2))
             g.camdist = float(rng.uniform(0.0, 1e3))
 
 
-def test_frames_do_not_depend_on_what_the_scenes_memory_held() -> None:
+def test_frames_do_not_depend_on_what_the_scenes_memory_held(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """Two renderers of one state give the same pixels, one of them with garbage in its
     scene's slots (before the overlays set every field, 2 to 9 pixels differed)."""
     env = _env("navigate", k=7, seed=3)
     env.reset()
-    clean, dirty = (FlockRenderer(env.physics, camera="both", width=W, height=H,
-                                  show_rays=True) for _ in range(2))
-    _poison_free_slots(dirty, np.random.default_rng(0))
+    clean = FlockRenderer(env.physics, camera="both", width=W, height=H, show_rays=True)
+    monkeypatch.setattr(mujoco, "Renderer", _UnzeroedRenderer)
+    dirty = FlockRenderer(env.physics, camera="both", width=W, height=H, show_rays=True)
     try:
         for _ in range(4):
             env.step(np.tile([0.05, 1.0], (7, 1)))
