@@ -6,6 +6,8 @@ from __future__ import annotations
 import functools
 import importlib
 import sys
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,6 +21,7 @@ from pettingzoo.test import (
     parallel_seed_test,
     render_test,
 )
+from pettingzoo.utils.conversions import parallel_to_aec
 
 from flock_mj.adapters import pettingzoo as fpz
 
@@ -35,8 +38,20 @@ def test_parallel_seed() -> None:
                                                 environment_kwargs={"time_limit": 60}))
 
 
+def _seeded_parallel_env(**kwargs: Any) -> fpz.FlockParallelEnv:
+    env = fpz.parallel_env(task_kwargs={**SMALL, "random": 0}, **kwargs)
+    for i, agent in enumerate(env.possible_agents):
+        env.action_space(agent).seed(i)
+    return env
+
+
 def test_max_cycles() -> None:
-    max_cycles_test(fpz)
+    """PettingZoo's test samples random actions and asserts that most agents live through
+    max_cycles = 4. Random actions crash two of three UAVs into each other within 4 steps in
+    10 of 400 seeded draws, so the test runs on one seeded city and seeded action spaces."""
+    max_cycles_test(SimpleNamespace(
+        parallel_env=_seeded_parallel_env,
+        env=lambda **kwargs: parallel_to_aec(_seeded_parallel_env(**kwargs))))
 
 
 def test_render_through_aec() -> None:
