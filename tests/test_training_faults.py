@@ -155,23 +155,27 @@ def test_sigkill_at_random_moments_then_resume_ends_bit_identical(tmp_path):
 @pytest.mark.slow
 def test_second_run_on_a_locked_run_dir_exits_at_once_and_the_first_is_unharmed(tmp_path):
     run = tmp_path / "busy"
-    # Big enough networks that the first run trains for several seconds.
-    first = subprocess.Popen([*_command(run, 40), "--agent.hidden", "300", "400",
-                              "--time-limit", "60"], stdout=subprocess.DEVNULL,
+    first = subprocess.Popen(_command(run, 40), stdout=subprocess.DEVNULL,
                              stderr=subprocess.PIPE, text=True, cwd=ROOT)
     deadline = time.monotonic() + 120
     while _lock_pid(run) != first.pid:
         assert first.poll() is None and time.monotonic() < deadline, "first run did not start"
         time.sleep(0.01)
-    others = [subprocess.Popen(_command(run, 40, *extra), stdout=subprocess.DEVNULL,
-                               stderr=subprocess.PIPE, text=True, cwd=ROOT)
-              for extra in ((), ("--resume",))]
-    for other in others:
-        _, err = other.communicate(timeout=120)
-        assert other.returncode == 1, err
-        assert f"is in use by process {first.pid}" in err and "scripts/train.py" in err, err
-        assert "Traceback" not in err
-    assert first.poll() is None, "the first run ended before the others were refused"
+    # Paused while it holds the lock, so that the others meet it however slowly they start
+    # (a race on a loaded machine otherwise); it resumes once they have been refused.
+    first.send_signal(signal.SIGSTOP)
+    try:
+        others = [subprocess.Popen(_command(run, 40, *extra), stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                  for extra in ((), ("--resume",))]
+        for other in others:
+            _, err = other.communicate(timeout=120)
+            assert other.returncode == 1, err
+            assert f"is in use by process {first.pid}" in err and "scripts/train.py" in err, err
+            assert "Traceback" not in err
+        assert _lock_pid(run) == first.pid
+    finally:
+        first.send_signal(signal.SIGCONT)
     _, err = first.communicate(timeout=300)
     assert first.returncode == 0, err
     saved = checkpoint.load(run / "checkpoint.pt", (checkpoint.TRAIN_FORMAT,))
@@ -201,13 +205,25 @@ def test_a_stale_lock_is_taken_over_with_a_warning(tmp_path):
     assert trainer.episode == 2 and (run / rundir.LOCK_NAME).read_text() == ""
 
 
+def _traversable(path: Path) -> bool:
+    """Whether every user may pass through `path` and each directory above it."""
+    path = path.resolve()
+    return path.is_dir() and all(p.stat().st_mode & 0o001 for p in (path, *path.parents))
+
+
 def _finished_run(run: Path) -> bytes:
     train(train_config(_tiny(run, episodes=2)))
     return (run / "checkpoint.pt").read_bytes()
 
 
 def test_read_only_run_dir_gives_a_clear_error_and_keeps_the_checkpoint(tmp_path):
-    base = Path(tempfile.mkdtemp(prefix="flock_ro_"))  # traversable by an unprivileged user
+    # Under a directory an unprivileged user can traverse (a private TMPDIR would refuse the
+    # forked child before the run directory's own permissions are reached).
+    parent = next((Path(d) for d in (tempfile.gettempdir(), "/tmp") if _traversable(Path(d))),
+                  None)
+    if parent is None:
+        pytest.skip("no temporary directory that every user can traverse")
+    base = Path(tempfile.mkdtemp(prefix="flock_ro_", dir=parent))
     run = base / "run"
     try:
         os.chmod(base, 0o755)
