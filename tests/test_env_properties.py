@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 import flock_mj
 
-SETTINGS = settings(max_examples=25, deadline=None,
+SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,  # the same examples each run
                     suppress_health_check=[HealthCheck.too_slow])
 
 base_task = st.fixed_dictionaries({

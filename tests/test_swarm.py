@@ -46,8 +46,9 @@ def test_critic_step_minimises_the_per_row_td_error() -> None:
     rng = np.random.default_rng(2)
     n = 16
     s, s2 = (torch.from_numpy(_inputs(rng, n, 3)) for _ in range(2))
-    a = torch.rand(n, 2) * 2 - 1
-    r = torch.randn(n, 1)
+    generator = torch.Generator().manual_seed(2)
+    a = torch.rand(n, 2, generator=generator) * 2 - 1
+    r = torch.randn(n, 1, generator=generator)
     nd = torch.from_numpy((rng.random((n, 1)) < 0.8).astype(np.float32))
     with torch.no_grad():
         expected = 0.0
