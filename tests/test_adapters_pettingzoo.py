@@ -47,8 +47,9 @@ def _seeded_parallel_env(**kwargs: Any) -> fpz.FlockParallelEnv:
 
 def test_max_cycles() -> None:
     """PettingZoo's test samples random actions and asserts that most agents live through
-    max_cycles = 4. Random actions crash two of three UAVs into each other within 4 steps in
-    10 of 400 seeded draws, so the test runs on one seeded city and seeded action spaces."""
+    max_cycles = 4. Random actions sometimes crash two of three UAVs into each other within 4
+    steps (unseeded, this test failed now and then), so it runs on one seeded city and seeded
+    action spaces."""
     max_cycles_test(SimpleNamespace(
         parallel_env=_seeded_parallel_env,
         env=lambda **kwargs: parallel_to_aec(_seeded_parallel_env(**kwargs))))

@@ -218,7 +218,7 @@ class _UnzeroedRenderer(mujoco.Renderer):
 def test_frames_do_not_depend_on_what_the_scenes_memory_held(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """Two renderers of one state give the same pixels, one of them with garbage in its
-    scene's slots (before the overlays set every field, 2 to 9 pixels differed)."""
+    scene's slots (this fails when the overlays go through bare `mjv_initGeom`)."""
     env = _env("navigate", k=7, seed=3)
     env.reset()
     clean = FlockRenderer(env.physics, camera="both", width=W, height=H, show_rays=True)
