@@ -12,13 +12,14 @@
 - step: the training step and its parts at K = 3 (environment, noisy inference, storing,
   sampling, update);
 - swarm: ms per update of the large-flock learner (`--preset swarm_shielded`'s networks, deep
-  sets and attention): `SwarmDDPG.update` (compiled by TorchScript) against the same update
+  sets and attention): `SwarmDDPG.update` (compiled by TorchScript, the actor's gradient on
+  a second thread) against the same on one thread (`parallel=False`), the same update
   not compiled (`agent.reference.uncompiled_swarm_update`, the same bits) and the update as
   first written (`agent.reference.eager_swarm_update`, per-network calls and torch's foreach
   Adam);
-- swarm-step: whole large-flock training steps at K = 20 (`swarm_shielded`, its filter on),
-  with `SwarmDDPG.update` and with the uncompiled update (the same bits, so the same
-  episodes).
+- swarm-step: whole large-flock training steps at K = 20 (`--swarm-sizes`; `swarm_shielded`,
+  its filter on), with `SwarmDDPG.update`, the same on one thread and the uncompiled update
+  (the same bits, so the same episodes).
 
 SB3 is a benchmark-only extra: `pip install -e .[sb3]`. Example:
     python scripts/benchmark_train.py --only update adam --rounds 9
@@ -222,6 +223,7 @@ def bench_swarm(args: argparse.Namespace) -> None:
     for architecture in ("deepsets", "attention"):
         cfg = dataclasses.replace(base, architecture=architecture, batch_size=args.batch)
         ours = swarm.SwarmDDPG(cfg, state, slots, seed=0)
+        serial = swarm.SwarmDDPG(cfg, state, slots, seed=0, parallel=False)
         uncompiled = swarm.SwarmDDPG(cfg, state, slots, seed=0)
         eager = swarm.SwarmDDPG(cfg, state, slots, seed=0)
         for name in ("actor", "critic"):  # the update as first written used foreach Adam
@@ -233,6 +235,7 @@ def bench_swarm(args: argparse.Namespace) -> None:
                 weight_decay=decay, foreach=True))
         fns: dict[str, Callable[[], object]] = {
             "SwarmDDPG.update": sampled(ours.update, replay, args.batch, rng),
+            "one thread (parallel=False)": sampled(serial.update, replay, args.batch, rng),
             "uncompiled_swarm_update": sampled(
                 functools.partial(uncompiled_swarm_update, uncompiled), replay, args.batch, rng),
             "eager_swarm_update": sampled(functools.partial(eager_swarm_update, eager), replay,
@@ -244,21 +247,30 @@ def bench_swarm(args: argparse.Namespace) -> None:
         times = interleaved(fns, args.calls, args.rounds)
         ours_s = times["SwarmDDPG.update"]
         for name, t in times.items():
-            print(f"  {architecture:9s} {name:24s} {t * 1e3:7.3f} ms/update  "
+            print(f"  {architecture:9s} {name:27s} {t * 1e3:7.3f} ms/update  "
                   f"({t / ours_s:4.2f}x SwarmDDPG.update)")
 
 
 def bench_swarm_step(args: argparse.Namespace) -> None:
-    """Whole training steps at K = 20 of `swarm_shielded` (filter, noisy actor, flock step,
-    update): two trainers of one seed, one per update. The updates give the same bits, so the
-    two run the same episodes, which the section checks."""
+    """Whole training steps of `swarm_shielded` (filter, noisy actor, flock step, update) at
+    each of `--swarm-sizes`: three trainers of one seed, one per update. The updates give the
+    same bits, so the three run the same episodes, which the section checks."""
+    for k in args.swarm_sizes:
+        swarm_step_at(args, k)
+
+
+def swarm_step_at(args: argparse.Namespace, k: int) -> None:
     values = presets.merged(presets.preset("swarm_shielded"), {
-        "flock_sizes": (20,), "time_limit": 200, "progress": False, "tensorboard": False,
+        "flock_sizes": (k,), "time_limit": 200, "progress": False, "tensorboard": False,
         "agent": {"learning_starts": args.batch, "batch_size": args.batch}})
     trainers: dict[str, Trainer] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for name in ("SwarmDDPG.update", "uncompiled_swarm_update"):
-            trainers[name] = Trainer(train_config({**values, "run_dir": f"{tmp}/{name}"}))
+        for i, name in enumerate(("SwarmDDPG.update", "one thread (parallel=False)",
+                                  "uncompiled_swarm_update")):
+            trainers[name] = Trainer(train_config({**values, "run_dir": f"{tmp}/{i}"}))
+    serial = trainers["one thread (parallel=False)"].agent
+    assert isinstance(serial, swarm.SwarmDDPG)
+    serial.parallel = False
     eager = trainers["uncompiled_swarm_update"]
     eager.agent = UncompiledSwarmDDPG(eager.config.agent, eager.task_config.state_size,
                                       eager.num_neighbours, seed=eager.config.seed)
@@ -271,15 +283,15 @@ def bench_swarm_step(args: argparse.Namespace) -> None:
             if round_:
                 per_step[name].append((time.perf_counter() - start)
                                       / (trainer.total_steps - steps))
-    same = rows["SwarmDDPG.update"] == rows["uncompiled_swarm_update"]
+    same = all(r == rows["SwarmDDPG.update"] for r in rows.values())
     steps = trainers["SwarmDDPG.update"].total_steps
-    print(f"\nLarge-flock training step, K = 20 (swarm_shielded, its filter on), batch "
+    print(f"\nLarge-flock training step, K = {k} (swarm_shielded, its filter on), batch "
           f"{args.batch}, {args.threads} thread(s), one update per step, median of "
           f"{args.rounds} interleaved episodes each ({steps} steps; same episodes: {same})")
     ours = float(np.median(per_step["SwarmDDPG.update"]))
     for name, times in per_step.items():
         t = float(np.median(times))
-        print(f"  {name:24s} {t * 1e3:7.3f} ms/step  ({t / ours:4.2f}x SwarmDDPG.update)")
+        print(f"  {name:27s} {t * 1e3:7.3f} ms/step  ({t / ours:4.2f}x SwarmDDPG.update)")
 
 
 def main() -> None:
@@ -290,6 +302,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--calls", type=int, default=100)
     parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--swarm-sizes", type=int, nargs="+", default=[20],
+                        help="flock sizes of the swarm-step section")
     args = parser.parse_args()
     # Process-wide settings belong to the entry point; training applies the same ones.
     torch.set_num_threads(args.threads)

@@ -1,11 +1,13 @@
 """The compiled large-flock update (`agent.swarm_update`) against the same update in eager
 PyTorch (`reference.uncompiled_swarm_update`): the same operations in the same order, so the
-same bits; and the compiled step follows the agent's own tensors through copies and loads."""
+same bits, with the actor's half on a second thread or not; and the compiled step follows the
+agent's own tensors through copies and loads."""
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import multiprocessing
 
 import pytest
 import torch
@@ -36,14 +38,18 @@ def _tensors(agent: SwarmDDPG) -> list[torch.Tensor]:
     return out
 
 
+@pytest.mark.parametrize("parallel", [True, False])
 @pytest.mark.parametrize("architecture", ["deepsets", "attention"])
 @pytest.mark.parametrize("smoothness", [0.0, 0.5])
 def test_the_compiled_update_gives_the_bits_of_the_eager_one(architecture: str,
-                                                              smoothness: float) -> None:
+                                                              smoothness: float,
+                                                              parallel: bool) -> None:
+    """Both halves on the calling thread or the actor's on a second, over 30 updates: the
+    graph optimiser, left on in a thread, changes the gradients from its second call on."""
     cfg = dataclasses.replace(CONFIG, architecture=architecture, smoothness=smoothness)
-    agent = SwarmDDPG(cfg, 17, K, seed=3)
+    agent = SwarmDDPG(cfg, 17, K, seed=3, parallel=parallel)
     eager, start = copy.deepcopy(agent), copy.deepcopy(agent)
-    for step in range(4):
+    for step in range(30):
         batch = _batch(step)
         info = agent.update(batch)
         uncompiled_swarm_update(eager, batch)
@@ -111,3 +117,40 @@ def test_training_with_either_update_runs_the_same_episodes(tmp_path) -> None:
     assert rows[0] == rows[1]
     for a, b in zip(_tensors(trainers[0].agent), _tensors(eager.agent), strict=True):
         assert torch.equal(a, b)
+
+
+def _update_in_child(agent: SwarmDDPG, batch: Batch, out: multiprocessing.Queue[object]
+                     ) -> None:
+    agent.update(batch)
+    out.put([t.numpy().copy() for t in _tensors(agent)])  # by value: the child exits next
+
+
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(),
+                    reason="no fork start method on this platform")
+def test_a_forked_child_takes_the_actors_half_on_a_thread_of_its_own() -> None:
+    """A child forked after the parent's updates inherits the agent but not its worker
+    thread: its update starts a worker of its own and gives the parent's bits (a pool left
+    pointing at the parent's thread would wait for ever). At one intra-op thread, training's
+    default: a child forked after torch ran its products on OpenMP's helper threads waits for
+    them for ever, whichever update it runs (tried)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        agent = SwarmDDPG(CONFIG, 17, K, seed=7)
+        agent.update(_batch(0))  # starts the worker thread
+        out: multiprocessing.Queue[object] = multiprocessing.get_context("fork").Queue()
+        child = multiprocessing.get_context("fork").Process(
+            target=_update_in_child, args=(agent, _batch(1), out))
+        child.start()
+        try:
+            theirs = out.get(timeout=60)
+        finally:
+            child.join(timeout=10)
+            if child.is_alive():
+                child.kill()
+        agent.update(_batch(1))
+    finally:
+        torch.set_num_threads(threads)
+    assert isinstance(theirs, list)
+    for a, b in zip(_tensors(agent), theirs, strict=True):
+        assert torch.equal(a, torch.from_numpy(b))

@@ -11,11 +11,14 @@ torch.nn with autograd: the flat hand-written networks of `networks.py` serve th
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import torch
 from torch import nn
 
-from flock_mj.agent import swarm_update
+from flock_mj.agent import flush, swarm_update
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import UpdateInfo
 from flock_mj.agent.replay import Batch
@@ -157,8 +160,11 @@ class SwarmDDPG:
     """Flocking-DDPG with the deep-sets networks: the interface of `FlockingDDPG`."""
 
     def __init__(self, config: DDPGConfig, state_size: int, num_neighbours: int,
-                 action_size: int = 2, seed: int = 0):
+                 action_size: int = 2, seed: int = 0, parallel: bool = True):
         self.config = config
+        self.parallel = parallel
+        """Take the actor's gradient on a second thread beside the critic's (the same bits
+        either way; `agent.swarm_update`)."""
         self.actor_net = SwarmActor(state_size, num_neighbours, config, action_size)
         self.critic_net = SwarmCritic(state_size, num_neighbours, config, action_size)
         gen = torch.Generator().manual_seed(seed)  # a local generator: no global torch state
@@ -178,6 +184,8 @@ class SwarmDDPG:
                                            weight_decay=config.critic_weight_decay,
                                            fused=True)
         self._gradients: torch.jit.ScriptModule | None = None
+        self._pool: ThreadPoolExecutor | None = None  # the actor's half when `parallel`
+        self._pool_pid = 0
 
     @property
     def actor(self) -> torch.Tensor:
@@ -195,15 +203,24 @@ class SwarmDDPG:
         The arithmetic of `reference.eager_swarm_update`, in fewer calls and compiled
         (`agent.swarm_update`): the critic encodes the states once for Q(s, a) and Q(s, mu(s));
         with the smoothness term the actor runs once on s and s' stacked; one fused Adam
-        kernel per network. It gives the bits of `reference.uncompiled_swarm_update`.
+        kernel per network; the actor's gradient on a second thread beside the critic's when
+        `parallel`. It gives the bits of `reference.uncompiled_swarm_update`.
         """
         if self._gradients is None:  # compiled on first use: an agent that only acts skips it
             self._gradients = swarm_update.compiled(
                 self.actor_net, self.critic_net.encoder, self.critic_net.head, self.actor_target,
                 self.critic_target, self.config.gamma, self.config.smoothness)
+        halves = self._gradients
+        s, a, r, s2, not_done = batch
         with torch.jit.optimized_execution(False):  # see `swarm_update.compiled`
-            critic_loss, actor_loss, mean_q, critic_grads, actor_grads = self._gradients(
-                *batch, self._actor_params, self._critic_params)
+            encoded = halves.encode(s)
+            actor_half = self._worker().submit(self._actor_half, s, s2, encoded.detach(),
+                                               torch.get_num_threads()) if self.parallel else None
+            critic_loss, mean_q, critic_grads = halves.critic_half(s, a, r, s2, not_done,
+                                                                   encoded, self._critic_params)
+            actor_loss, actor_grads = actor_half.result() if actor_half is not None else \
+                halves.actor_half(s, s2, encoded.detach(), self._actor_params)
+        # Both gradients are in before any parameter moves: the actor's half reads the critic.
         for params, grads in ((self._critic_params, critic_grads),
                               (self._actor_params, actor_grads)):
             for p, g in zip(params, grads, strict=True):
@@ -215,10 +232,29 @@ class SwarmDDPG:
                 target.lerp_(live, self.config.tau)
         return UpdateInfo(critic_loss, actor_loss, mean_q)
 
+    def _worker(self) -> ThreadPoolExecutor:
+        """The thread that takes the actor's half, started on first use and again in a forked
+        child process (which inherits the pool but not its thread)."""
+        if self._pool is None or self._pool_pid != os.getpid():
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="flock-mj-actor-half")
+            self._pool_pid = os.getpid()
+        return self._pool
+
+    def _actor_half(self, s: torch.Tensor, s2: torch.Tensor, encoded: torch.Tensor,
+                    threads: int) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """`Gradients.actor_half` on the worker thread, which first takes the caller's rounding
+        and intra-op thread count (`agent.flush`) and, as the optimiser switch is per thread,
+        turns the graph optimiser off there too."""
+        assert self._gradients is not None
+        flush.match(threads)
+        with torch.jit.optimized_execution(False):
+            loss, grads = self._gradients.actor_half(s, s2, encoded, self._actor_params)
+        return loss, grads
+
     def __getstate__(self) -> dict[str, object]:
-        """A copy (copy.deepcopy, pickle) compiles its own step over its own networks: the
-        compiled module holds these networks' tensors."""
-        return {**self.__dict__, "_gradients": None}
+        """A copy (copy.deepcopy, pickle) compiles its own step over its own networks and
+        starts its own worker: the compiled module holds these networks' tensors."""
+        return {**self.__dict__, "_gradients": None, "_pool": None}
 
     def state_dict(self) -> dict[str, object]:
         return {"actor_net": self.actor_net.state_dict(),
