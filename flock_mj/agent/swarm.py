@@ -248,8 +248,7 @@ class SwarmDDPG:
         assert self._gradients is not None
         flush.match(threads)
         with torch.jit.optimized_execution(False):
-            loss, grads = self._gradients.actor_half(s, s2, encoded, self._actor_params)
-        return loss, grads
+            return self._gradients.actor_half(s, s2, encoded, self._actor_params)
 
     def __getstate__(self) -> dict[str, object]:
         """A copy (copy.deepcopy, pickle) compiles its own step over its own networks and

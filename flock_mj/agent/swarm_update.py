@@ -19,9 +19,7 @@ weights, so `SwarmDDPG.update` runs the actor's half on a Python thread while th
 thread runs the critic's: each call releases the GIL while it runs. The halves are separate
 calls from Python: with a `torch.jit.fork` of the actor's half inside one compiled method
 (as the paper MLP's update does), the actor's gradients left the uncompiled update's bits
-after 24-27 updates at the shipped sizes, forked or not (tried; the cause was not found), and
-the same method without the fork kept them. Called apart from Python, the halves kept them
-over 150 updates of both architectures, on one thread and on two (a one-off script).
+after some two dozen updates, forked or not (tried; docs/speed.md).
 """
 
 from __future__ import annotations
