@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -40,7 +40,7 @@ from flock_mj.config import check_choice, check_range, field_names
 from flock_mj.env.uav import UavConfig
 from flock_mj.errors import ConfigError
 from flock_mj.policy_api import Observation, Policy
-from flock_mj.safety import certificate, flockmates
+from flock_mj.safety import barrier_kernel, certificate, flockmates
 
 NEIGHBOUR_SOURCES = ("auto", "position", "neighbours")
 """Where flockmates are read: "neighbours" (the k-nearest slots), "position" (every flying UAV
@@ -125,6 +125,21 @@ class Flockmates:
     may be missing."""
 
 
+class Decision(NamedTuple):
+    """One call's choice for every UAV."""
+
+    action: np.ndarray
+    """(K, 2) the filtered actions, action-spec units."""
+    modified: np.ndarray
+    """(K,) bool: flying UAVs whose action was changed."""
+    infeasible: np.ndarray
+    """(K,) bool: flying UAVs for which no candidate kept every condition."""
+    active: np.ndarray
+    """(K,) bool: the flying UAVs."""
+    saturated: np.ndarray
+    """(K,) bool: `Flockmates.saturated`."""
+
+
 class BarrierFilter:
     """inner(obs) made safe: the closest candidate action that keeps the barrier.
 
@@ -171,6 +186,11 @@ class BarrierFilter:
         # Copies of the rays' intervals 2 pi away matter only when the fan's edge intervals
         # (half-widths < pi / 2) can cross the back; missing them would only under-report.
         self._fan_wraps = uav.rangefinder_fov > math.pi + 1e-9
+        # The candidates' fixed parts, in action-spec units (as `candidate_grid` scales them).
+        self._steer_offsets = uav.max_steer * np.asarray(c.nominal_steer_offsets, dtype=np.float64)
+        self._steer_values = uav.max_steer * np.asarray(c.steer_fractions, dtype=np.float64)
+        self._throttle_values = uav.max_throttle * np.asarray(c.throttle_fractions,
+                                                              dtype=np.float64)
         self.last_modified = np.zeros(0, dtype=bool)
         self.last_infeasible = np.zeros(0, dtype=bool)
         self.interventions = 0
@@ -241,7 +261,41 @@ class BarrierFilter:
     def filter(self, obs: Observation, nominal: np.ndarray) -> np.ndarray:
         """(K, 2) actions: `nominal` (action-spec units, (K, 2)) where it keeps the barrier,
         else the closest candidate that does. The shield of training (`TrainConfig.shield`)
-        calls this with the exploring actor's actions."""
+        calls this with the exploring actor's actions. Compiled (`barrier_kernel`); the same
+        actions, bit for bit, as `filter_reference`."""
+        decision = self.decide(obs, nominal)
+        self.last_modified = decision.modified
+        self.last_infeasible = decision.infeasible
+        self.interventions += int(decision.modified.sum())
+        self.infeasible += int(decision.infeasible.sum())
+        self.saturated += int((decision.saturated & decision.active).sum())
+        return decision.action
+
+    def decide(self, obs: Observation, nominal: np.ndarray) -> Decision:
+        """`filter`'s decision without touching the counters."""
+        nominal = np.array(nominal, dtype=np.float64, order="C")
+        uav, c = self.uav, self.config
+        speed = np.ascontiguousarray(obs["speed"], dtype=np.float64)
+        active = np.ascontiguousarray(np.asarray(obs["active"]) > 0.5)
+        ranges = np.ascontiguousarray(obs["ranges"], dtype=np.float64)
+        mates = self.flockmates(obs)
+        cap = self.speed_cap(mates.sensing_radius)
+        steers, throttles, steer, throttle = barrier_kernel.candidates(
+            nominal, uav.max_steer, uav.max_throttle, self._steer_offsets, self._steer_values,
+            self._throttle_values)
+        g = self.certificate_geometry
+        action, modified, infeasible = barrier_kernel.decide(
+            nominal, active, speed, ranges, np.ascontiguousarray(mates.position),
+            np.ascontiguousarray(mates.velocity), np.ascontiguousarray(mates.mask),
+            steers, throttles, steer, throttle, np.cos(steer), np.sin(steer), uav.max_steer,
+            uav.max_throttle, uav.max_speed, self._min_gap / 2.0, _EPS, cap,
+            c.check_buildings, g.angles, g.rings, g.rho, g.clearance, g.max_range,
+            g.fan_wraps)
+        return Decision(action, modified, infeasible, active, mates.saturated)
+
+    def filter_reference(self, obs: Observation, nominal: np.ndarray) -> Decision:
+        """`decide` in vectorised numpy: the definition the compiled filter is tested
+        against (and a readable statement of it)."""
         nominal = np.array(nominal, dtype=np.float64)
         uav = self.uav
         speed = np.asarray(obs["speed"], dtype=np.float64)
@@ -276,12 +330,7 @@ class BarrierFilter:
         changed = active & (choice != 0)
         action[changed, 0] = steer[rows, choice][changed]
         action[changed, 1] = throttle[rows, choice][changed]
-        self.last_modified = changed
-        self.last_infeasible = stuck & active
-        self.interventions += int(changed.sum())
-        self.infeasible += int(self.last_infeasible.sum())
-        self.saturated += int((mates.saturated & active).sum())
-        return action
+        return Decision(action, changed, stuck & active, active, mates.saturated)
 
     def candidate_grid(self, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K, S) steering angles and (K, T) throttles, clipped to the limits, each with the

@@ -46,21 +46,28 @@ def certified(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
     of the (K, S) `directions` (own frame, rad) with each of the (K, T) `lengths`, given the
     (K, R) rangefinder readings."""
     g = geometry
-    return _certified(np.ascontiguousarray(ranges, dtype=np.float64),
-                      np.ascontiguousarray(directions, dtype=np.float64),
-                      np.ascontiguousarray(lengths, dtype=np.float64),
-                      np.ascontiguousarray(g.angles, dtype=np.float64),
-                      np.ascontiguousarray(g.rings, dtype=np.float64),
-                      float(g.rho), float(g.clearance), float(g.max_range), bool(g.fan_wraps))
+    return certified_loop(np.ascontiguousarray(ranges, dtype=np.float64),
+                          np.ascontiguousarray(directions, dtype=np.float64),
+                          np.ascontiguousarray(lengths, dtype=np.float64),
+                          np.ascontiguousarray(g.angles, dtype=np.float64),
+                          np.ascontiguousarray(g.rings, dtype=np.float64),
+                          float(g.rho), float(g.clearance), float(g.max_range), bool(g.fan_wraps))
 
 
 @numba.njit(cache=True, nogil=True)
 def half_width(s: float, length: float, radius: float) -> float:
     """`capsule_half_width` for one circle and segment (compiled)."""
+    return _half_width(s, length, radius, math.asin(min(radius / s, 1.0)) if s > 0.0 else 0.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _half_width(s: float, length: float, radius: float, side: float) -> float:
+    """`half_width` given `side`, asin(min(radius / s, 1)): the half-width while the circle
+    meets the capsule's sides, which depends on s alone (so each ring's is computed once)."""
     if s < radius:
         return math.pi
     if s * s - radius * radius <= length * length:
-        return math.asin(min(radius / s, 1.0))
+        return side
     if s <= length + radius and length > 0.0:
         cos_cap = (s * s + length * length - radius * radius) / (2.0 * s * length)
         return math.acos(min(max(cos_cap, -1.0), 1.0))
@@ -68,7 +75,7 @@ def half_width(s: float, length: float, radius: float) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _certified(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
+def certified_loop(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
                angles: np.ndarray, rings: np.ndarray, rho: float, clearance: float,
                max_range: float, fan_wraps: bool) -> np.ndarray:
     k_uavs, n_dir = directions.shape
@@ -82,14 +89,33 @@ def _certified(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
     left = np.empty((n_rings, width))
     right = np.empty((n_rings, width))
     need = np.empty((n_len, n_rings))
-    room = np.empty(n_rings)
+    ok = np.empty(n_len, dtype=np.bool_)
+    # The sides' half-widths, ring by ring (available at the outer radius, needed at the inner).
+    side_hi = np.empty(n_rings)
+    side_lo = np.empty(n_rings)
+    for g in range(n_rings):
+        side_hi[g] = math.asin(min(rho / rings[g + 1], 1.0))
+        side_lo[g] = math.asin(min(rho_out / rings[g], 1.0))
     for k in range(k_uavs):
+        # Needed: each segment's (rho + delta)-capsule's half-width at each ring's inner radius.
+        # Only the first `used` rings need anything (the rest are -1 for every length), so
+        # the rays' half-widths and the covered room are computed for those alone.
+        used = 0
+        for t in range(n_len):
+            length = lengths[k, t]
+            for g in range(n_rings):
+                s_lo = rings[g]
+                if s_lo < length + rho_out and length > 0.0:
+                    need[t, g] = _half_width(s_lo, length, rho_out, side_lo[g])
+                    used = max(used, g + 1)
+                else:
+                    need[t, g] = -1.0
         # Available: the rays' rho-capsules' half-widths at each ring's outer radius.
-        for g in range(n_rings):
+        for g in range(used):
             s_hi = rings[g + 1]
             for r in range(n_rays):
                 free = min(max(ranges[k, r], 0.0), max_range)
-                half = half_width(s_hi, free, rho)
+                half = _half_width(s_hi, free, rho, side_hi[g])
                 for c in range(copies):
                     j = c * n_rays + r
                     centre = angles[r] + (c - 1) * 2.0 * math.pi if fan_wraps else angles[r]
@@ -99,19 +125,22 @@ def _certified(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
                     else:
                         left[g, j] = np.inf
                         right[g, j] = -np.inf
-        # Needed: each segment's (rho + delta)-capsule's half-width at each ring's inner radius.
-        for t in range(n_len):
-            length = lengths[k, t]
-            for g in range(n_rings):
-                s_lo = rings[g]
-                if s_lo < length + rho_out and length > 0.0:
-                    need[t, g] = half_width(s_lo, length, rho_out)
-                else:
-                    need[t, g] = -1.0
         for d in range(n_dir):
             phi = directions[k, d]
-            # The widest covered interval around phi: sweeps in ray order, right then left.
-            for g in range(n_rings):
+            # Ring by ring outward, while some length is still certified and needs the ring:
+            # the widest covered interval around phi (sweeps in ray order, right then left)
+            # against each needed half-width.
+            for t in range(n_len):
+                ok[t] = True
+            alive = n_len
+            for g in range(used):
+                needed = False
+                for t in range(n_len):
+                    if ok[t] and need[t, g] >= 0.0:
+                        needed = True
+                        break
+                if not needed:
+                    continue
                 up = phi
                 for j in range(width):
                     if left[g, j] <= up:
@@ -120,15 +149,16 @@ def _certified(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
                 for j in range(width - 1, -1, -1):
                     if right[g, j] >= down:
                         down = min(down, left[g, j])
-                room[g] = min(up - phi, phi - down)
-            for t in range(n_len):
-                ok = True
-                for g in range(n_rings):
+                room = min(up - phi, phi - down)
+                for t in range(n_len):
                     n = need[t, g]
-                    if not (n < 0.0 or n <= room[g]):
-                        ok = False
-                        break
-                out[k, d, t] = ok
+                    if ok[t] and not (n < 0.0 or n <= room):
+                        ok[t] = False
+                        alive -= 1
+                if alive == 0:
+                    break
+            for t in range(n_len):
+                out[k, d, t] = ok[t]
     return out
 
 
