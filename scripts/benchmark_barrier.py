@@ -2,8 +2,9 @@
 flying through the filter in a city, one episode of up to `--steps` steps per size):
 
 - `BarrierFilter.filter`: compiled (`safety.barrier_kernel`, the building certificate inside);
-- `filter_reference`: its numpy statement, with the compiled certificate (the filter until
-  2026-12-25);
+- `filter_reference`: its numpy statement, calling the compiled certificate (as the filter
+  did until 2026-12-25, when the certificate itself also became faster, so this column is
+  faster than that filter was);
 - `filter_reference` with the certificate's numpy statement as well (the filter as first
   written).
 

@@ -18,8 +18,9 @@
   first written (`agent.reference.eager_swarm_update`, per-network calls and torch's foreach
   Adam);
 - swarm-step: whole large-flock training steps at K = 20 (`--swarm-sizes`; `swarm_shielded`,
-  its filter on), with `SwarmDDPG.update`, the same on one thread and the uncompiled update
-  (the same bits, so the same episodes).
+  its filter on), with `SwarmDDPG.update`, the same on one thread, the uncompiled update, and
+  the barrier filter's numpy statement in place of the compiled filter (`NumpyFilter`; all
+  four give the same bits, so the same episodes).
 
 SB3 is a benchmark-only extra: `pip install -e .[sb3]`. Example:
     python scripts/benchmark_train.py --only update adam --rounds 9
@@ -50,6 +51,8 @@ from flock_mj.agent.reference import (
 )
 from flock_mj.agent.replay import Batch, ReplayBuffer
 from flock_mj.agent.training import Trainer, train_config
+from flock_mj.policy_api import Observation
+from flock_mj.safety.barrier import BarrierFilter, Decision
 
 SECTIONS = ("update", "adam", "step", "swarm", "swarm-step")
 
@@ -251,10 +254,19 @@ def bench_swarm(args: argparse.Namespace) -> None:
                   f"({t / ours_s:4.2f}x SwarmDDPG.update)")
 
 
+class NumpyFilter(BarrierFilter):
+    """The barrier filter deciding by its numpy statement (`filter_reference`, calling the
+    compiled certificate), the compiled kernel's definition."""
+
+    def decide(self, obs: Observation, nominal: np.ndarray) -> Decision:
+        return self.filter_reference(obs, nominal)
+
+
 def bench_swarm_step(args: argparse.Namespace) -> None:
     """Whole training steps of `swarm_shielded` (filter, noisy actor, flock step, update) at
-    each of `--swarm-sizes`: three trainers of one seed, one per update. The updates give the
-    same bits, so the three run the same episodes, which the section checks."""
+    each of `--swarm-sizes`: four trainers of one seed, one per update and one with the numpy
+    filter. All give the same bits, so the four run the same episodes, which the section
+    checks."""
     for k in args.swarm_sizes:
         swarm_step_at(args, k)
 
@@ -266,8 +278,11 @@ def swarm_step_at(args: argparse.Namespace, k: int) -> None:
     trainers: dict[str, Trainer] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for i, name in enumerate(("SwarmDDPG.update", "one thread (parallel=False)",
-                                  "uncompiled_swarm_update")):
+                                  "uncompiled_swarm_update", "numpy filter")):
             trainers[name] = Trainer(train_config({**values, "run_dir": f"{tmp}/{i}"}))
+    numpy_filter = trainers["numpy filter"]
+    numpy_filter.shield = NumpyFilter(None, numpy_filter.task_config.uav,
+                                      neighbour_radius=numpy_filter.task_config.neighbour_radius)
     serial = trainers["one thread (parallel=False)"].agent
     assert isinstance(serial, swarm.SwarmDDPG)
     serial.parallel = False
