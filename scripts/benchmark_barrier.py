@@ -9,9 +9,10 @@ flying through the filter in a city, one episode of up to `--steps` steps per si
   written).
 
 Each is timed for the neighbour slots (training's shield) and for every flockmate in range
-(`load_policy`'s shielded policies), interleaved round by round; the three make the same
-decisions on every call, which the script checks (the numpy certificate may differ only at a
-rounding tie, `tests/test_certificate.py`, so that column is counted, not asserted).
+(`load_policy`'s shielded policies), interleaved round by round. The script counts the calls
+on which the compiled filter decides as each numpy statement does (the same operations, so
+all of them for the first; the numpy certificate may differ at a rounding tie,
+`tests/test_certificate.py`).
 
     .venv/bin/python scripts/benchmark_barrier.py --sizes 3 20 50
 """
@@ -65,11 +66,13 @@ def flight(k: int, steps: int, shield: BarrierFilter) -> Calls:
 
 
 def every_call(decide: Callable[[Observation, np.ndarray], Decision], calls: Calls) -> None:
+    """`decide` on each recorded call (what one timed round runs)."""
     for obs, nominal in calls:
         decide(obs, nominal)
 
 
 def same(a: Decision, b: Decision) -> bool:
+    """Whether two decisions agree in every field, bit for bit."""
     return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 

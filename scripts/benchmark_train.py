@@ -280,9 +280,9 @@ def swarm_step_at(args: argparse.Namespace, k: int) -> None:
         for i, name in enumerate(("SwarmDDPG.update", "one thread (parallel=False)",
                                   "uncompiled_swarm_update", "numpy filter")):
             trainers[name] = Trainer(train_config({**values, "run_dir": f"{tmp}/{i}"}))
-    numpy_filter = trainers["numpy filter"]
-    numpy_filter.shield = NumpyFilter(None, numpy_filter.task_config.uav,
-                                      neighbour_radius=numpy_filter.task_config.neighbour_radius)
+    numpy_filter, shield = trainers["numpy filter"], trainers["numpy filter"].shield
+    assert shield is not None
+    numpy_filter.shield = NumpyFilter(None, shield.uav, shield.config)
     serial = trainers["one thread (parallel=False)"].agent
     assert isinstance(serial, swarm.SwarmDDPG)
     serial.parallel = False

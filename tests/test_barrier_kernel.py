@@ -15,6 +15,7 @@ import pytest
 
 from flock_mj.env import suite
 from flock_mj.env.uav import UavConfig
+from flock_mj.errors import ActionError, FlockError
 from flock_mj.safety.barrier import BarrierFilter, Decision
 
 UAV = UavConfig()
@@ -22,8 +23,8 @@ RADIUS = 100.0
 
 
 def assert_same(got: Decision, want: Decision) -> None:
-    for name in Decision._fields:
-        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    for name, a, b in zip(Decision.__annotations__, got, want, strict=True):
+        np.testing.assert_array_equal(a, b, err_msg=name)
 
 
 def flight(k: int, seed: int, steps: int) -> Iterator[tuple[dict[str, np.ndarray], np.ndarray]]:
@@ -65,7 +66,9 @@ def test_the_compiled_filter_decides_as_the_reference_in_flight(k: int) -> None:
 def made_up(rng: np.random.Generator, k: int, n: int) -> dict[str, np.ndarray]:
     """Neighbour slots and positions crowded enough to break the barrier, with degenerate
     pairs: a flockmate on top of the UAV, at rest, or flying parallel to it."""
-    speed = rng.choice([0.0, 0.5, 1.0, 4.0, 9.0, 10.0], k) * (rng.random(k) < 0.7) \
+    cap = BarrierFilter(None, UAV).speed_cap(RADIUS)  # the slots' cap: 9.35 m/s
+    speeds = [0.0, 0.5, 1.0, 4.0, 9.0, 10.0, cap - 1.0, cap - 0.5, cap, cap - 0.5 + 1e-9]
+    speed = rng.choice(speeds, k) * (rng.random(k) < 0.7) \
         + rng.uniform(0, 10, k) * (rng.random(k) >= 0.7)
     rel = rng.uniform(-60.0, 60.0, (k, n, 2))
     rel[rng.random((k, n)) < 0.1] = 0.0  # on top of the UAV
@@ -94,17 +97,18 @@ def test_the_compiled_filter_decides_as_the_reference_on_made_up_flocks(fov: flo
     filters = [BarrierFilter(None, uav, **kw) for kw in FILTERS.values()]
     rng = np.random.default_rng(int(fov * 10))
     scale = np.array([uav.max_steer, uav.max_throttle])
-    infeasible = modified = 0
+    infeasible, modified = [0] * len(filters), [0] * len(filters)
     for trial in range(150):
         k = int(rng.choice([1, 2, 5, 12]))
         obs = made_up(rng, k, n=int(rng.choice([0, 1, 6])) if trial % 5 else 6)
         nominal = rng.uniform(-1.5, 1.5, (k, 2)) * scale
-        for shield in filters:
+        for i, shield in enumerate(filters):
             want = shield.filter_reference(obs, nominal)
             assert_same(shield.decide(obs, nominal), want)
-            infeasible += int(want.infeasible.sum())
-            modified += int(want.modified.sum())
-    assert infeasible > 0 and modified > 0  # both the fallback and the choice were reached
+            infeasible[i] += int(want.infeasible.sum())
+            modified[i] += int(want.modified.sum())
+    # Every filter reached both the fallback and the choice.
+    assert min(infeasible) > 0 and min(modified) > 0, (infeasible, modified)
 
 
 def test_filter_counts_what_it_decided() -> None:
@@ -118,3 +122,31 @@ def test_filter_counts_what_it_decided() -> None:
     np.testing.assert_array_equal(shield.last_infeasible, want.infeasible)
     assert shield.interventions == int(want.modified.sum()) > 0
     assert shield.infeasible == int(want.infeasible.sum())
+
+
+@pytest.mark.parametrize("source", ["neighbours", "position"])
+def test_bad_input_is_refused_by_both_statements(source: str) -> None:
+    shield = BarrierFilter(None, UAV, neighbour_source=source, neighbour_radius=RADIUS)
+    obs = made_up(np.random.default_rng(2), 5, 6)
+    obs["active"][:] = 1.0
+    obs["neighbour_mask"][:] = 1.0
+    good = np.zeros((5, 2))
+    for decide in (shield.decide, shield.filter_reference):
+        decide(obs, good)
+        with pytest.raises(ActionError, match=r"shape \(8, 2\); allowed: \(5, 2\)"):
+            decide(obs, np.zeros((8, 2)))
+        with pytest.raises(ActionError, match=r"non-finite values \[nan\] at \(uav, column\)"):
+            decide(obs, np.where(np.arange(10).reshape(5, 2) == 3, np.nan, 0.0))
+        for key, index in (("speed", (2,)), ("ranges", (1, 4))):
+            bad = {**obs, key: obs[key].copy()}
+            bad[key][index] = np.inf
+            with pytest.raises(FlockError, match=f"observation '{key}' has non-finite"):
+                decide(bad, good)
+        bad = {**obs, "ranges": obs["ranges"][:, :7]}
+        with pytest.raises(FlockError, match=r"'ranges' has shape \(5, 7\); allowed: \(5, 9\)"):
+            decide(bad, good)
+        key = "neighbours" if source == "neighbours" else "position"
+        bad = {**obs, key: obs[key].copy()}
+        bad[key][3, 0] = np.nan
+        with pytest.raises(FlockError, match=f"non-finite flockmates: .*'{key}'.* \\[\\(3"):
+            decide(bad, good)

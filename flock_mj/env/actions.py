@@ -75,7 +75,7 @@ def validated(action: Any, shape: tuple[int, ...], limits: Limits, subject: str 
     out = np.empty(shape)
     if not _clipped(a.reshape(-1, ACTION_WIDTH), limits.low, limits.high,
                     out.reshape(-1, ACTION_WIDTH)):
-        raise ActionError(f"{_non_finite(a, subject)}; {allowed(shape, limits)}")
+        raise ActionError(f"{non_finite(a, subject)}; {allowed(shape, limits)}")
     return out
 
 
@@ -95,7 +95,8 @@ def _clipped(a, low, high, out):  # pragma: no cover - compiled
     return True
 
 
-def _non_finite(a: np.ndarray, subject: str) -> str:
+def non_finite(a: np.ndarray, subject: str) -> str:
+    """What is not finite in `a` and where, for an ActionError's message."""
     bad = ~np.isfinite(a)
     where = np.nonzero(bad)
     if a.ndim == 3:

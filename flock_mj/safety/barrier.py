@@ -37,8 +37,9 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from flock_mj.config import check_choice, check_range, field_names
+from flock_mj.env.actions import non_finite
 from flock_mj.env.uav import UavConfig
-from flock_mj.errors import ConfigError
+from flock_mj.errors import ActionError, ConfigError, FlockError
 from flock_mj.policy_api import Observation, Policy
 from flock_mj.safety import barrier_kernel, certificate, flockmates
 
@@ -125,6 +126,19 @@ class Flockmates:
     may be missing."""
 
 
+class FilterInputs(NamedTuple):
+    """What the filter reads besides the flockmates, checked (`BarrierFilter.inputs`)."""
+
+    nominal: np.ndarray
+    """(K, 2) float64, C-contiguous: the nominal actions, action-spec units."""
+    speed: np.ndarray
+    """(K,) float64 m/s."""
+    active: np.ndarray
+    """(K,) bool: the flying UAVs."""
+    ranges: np.ndarray
+    """(K, R) float64 rangefinder readings, metres."""
+
+
 class Decision(NamedTuple):
     """One call's choice for every UAV."""
 
@@ -186,7 +200,7 @@ class BarrierFilter:
         # Copies of the rays' intervals 2 pi away matter only when the fan's edge intervals
         # (half-widths < pi / 2) can cross the back; missing them would only under-report.
         self._fan_wraps = uav.rangefinder_fov > math.pi + 1e-9
-        # The candidates' fixed parts, in action-spec units (as `candidate_grid` scales them).
+        # The candidates' fixed parts, in action-spec units.
         self._steer_offsets = uav.max_steer * np.asarray(c.nominal_steer_offsets, dtype=np.float64)
         self._steer_values = uav.max_steer * np.asarray(c.steer_fractions, dtype=np.float64)
         self._throttle_values = uav.max_throttle * np.asarray(c.throttle_fractions,
@@ -272,13 +286,15 @@ class BarrierFilter:
         return decision.action
 
     def decide(self, obs: Observation, nominal: np.ndarray) -> Decision:
-        """`filter`'s decision without touching the counters."""
-        nominal = np.array(nominal, dtype=np.float64, order="C")
+        """`filter`'s decision without touching the counters.
+
+        Raises:
+            ActionError: `nominal` is not (K, 2) for the observation's K UAVs, or not finite.
+            FlockError: an observation the filter reads is mis-shaped or not finite.
+        """
+        nominal, speed, active, ranges = self.inputs(obs, nominal)
         uav, c = self.uav, self.config
-        speed = np.ascontiguousarray(obs["speed"], dtype=np.float64)
-        active = np.ascontiguousarray(np.asarray(obs["active"]) > 0.5)
-        ranges = np.ascontiguousarray(obs["ranges"], dtype=np.float64)
-        mates = self.flockmates(obs)
+        mates = self.checked_flockmates(obs)
         cap = self.speed_cap(mates.sensing_radius)
         steers, throttles, steer, throttle = barrier_kernel.candidates(
             nominal, uav.max_steer, uav.max_throttle, self._steer_offsets, self._steer_values,
@@ -294,19 +310,18 @@ class BarrierFilter:
         return Decision(action, modified, infeasible, active, mates.saturated)
 
     def filter_reference(self, obs: Observation, nominal: np.ndarray) -> Decision:
-        """`decide` in vectorised numpy: the definition the compiled filter is tested
-        against (and a readable statement of it)."""
-        nominal = np.array(nominal, dtype=np.float64)
+        """`decide` stated in vectorised numpy (with the compiled building certificate,
+        `certified`): the definition the compiled filter is tested against, and a readable
+        statement of it. `candidates`, `pair_slack`, `separating_lines` and `certified` are its
+        parts; the compiled filter does not call them. Raises as `decide` does."""
+        nominal, speed, active, ranges = self.inputs(obs, nominal)
         uav = self.uav
-        speed = np.asarray(obs["speed"], dtype=np.float64)
-        active = np.asarray(obs["active"]) > 0.5
-        ranges = np.asarray(obs["ranges"], dtype=np.float64)
         steer, throttle = self.candidates(nominal)
         new_speed = np.clip(speed[:, None] + throttle, 0.0, uav.max_speed)
         length = braking_distance(new_speed, uav.max_throttle)  # (K, C) committed segments
         end = length[..., None] * np.stack([np.cos(steer), np.sin(steer)], axis=-1)
         backup = steer.shape[1] - 1
-        mates = self.flockmates(obs)
+        mates = self.checked_flockmates(obs)
         slack = self.pair_slack(speed, mates, end)  # (K, C)
         cap = self.speed_cap(mates.sensing_radius)
         steers, throttles = self.candidate_grid(nominal)
@@ -332,24 +347,77 @@ class BarrierFilter:
         action[changed, 1] = throttle[rows, choice][changed]
         return Decision(action, changed, stuck & active, active, mates.saturated)
 
+    def inputs(self, obs: Observation, nominal: np.ndarray) -> FilterInputs:
+        """The nominal actions and the observation's arrays the filter reads, checked.
+
+        Raises:
+            ActionError: `nominal` is not numeric, not (K, 2) or not finite.
+            FlockError: "speed", "active" or "ranges" is mis-shaped, or "speed" or "ranges"
+                is not finite.
+        """
+        speed = np.ascontiguousarray(obs["speed"], dtype=np.float64)
+        k, rays = len(speed), len(self._angles)
+        try:
+            values = np.array(nominal, dtype=np.float64, order="C")
+        except (TypeError, ValueError) as e:
+            raise ActionError(f"nominal actions {nominal!r} are not numeric ({e}); allowed: "
+                              f"a ({k}, 2) array of finite floats") from e
+        if values.shape != (k, 2):
+            raise ActionError(f"nominal actions have shape {values.shape}; allowed: ({k}, 2), "
+                              "one (steering, throttle) row per UAV of the observation")
+        if not np.isfinite(values).all():
+            raise ActionError(f"{non_finite(values, 'nominal actions')}; allowed: finite floats")
+        active = np.ascontiguousarray(np.asarray(obs["active"]) > 0.5)
+        ranges = np.ascontiguousarray(obs["ranges"], dtype=np.float64)
+        for name, array, shape in (("speed", speed, (k,)), ("active", active, (k,)),
+                                   ("ranges", ranges, (k, rays))):
+            if array.shape != shape:
+                raise FlockError(f"observation {name!r} has shape {array.shape}; allowed: "
+                                 f"{shape} for {k} UAVs and {rays} rangefinders")
+        for name, array in (("speed", speed), ("ranges", ranges)):
+            if not np.isfinite(array).all():
+                raise FlockError(f"observation {name!r} has non-finite values "
+                                 f"{array[~np.isfinite(array)][:6].tolist()}; allowed: finite")
+        return FilterInputs(values, speed, active, ranges)
+
+    def checked_flockmates(self, obs: Observation) -> Flockmates:
+        """`flockmates`, refusing non-finite ones: a NaN would otherwise read as no flockmate
+        (a NaN distance is never within the radius) or as a broken barrier.
+
+        Raises:
+            FlockError: a filled "neighbours" slot, or a flying UAV's "position" or "heading",
+                is not finite.
+        """
+        mates = self.flockmates(obs)
+        if self.source(obs) == "neighbours":
+            bad = mates.mask & ~(np.isfinite(mates.position).all(axis=2)
+                                 & np.isfinite(mates.velocity).all(axis=2))
+            what = "filled 'neighbours' slots at (uav, slot)"
+        else:
+            active = np.asarray(obs["active"]) > 0.5
+            bad = active & ~(np.isfinite(np.asarray(obs["position"], dtype=np.float64)).all(axis=1)
+                             & np.isfinite(np.asarray(obs["heading"], dtype=np.float64)))
+            what = "the 'position' or 'heading' of flying UAVs"
+        if bad.any():
+            at = [tuple(int(i) for i in p) for p in np.argwhere(bad)][:6]
+            raise FlockError(f"non-finite flockmates: {what} {at}; allowed: finite values")
+        return mates
+
     def candidate_grid(self, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K, S) steering angles and (K, T) throttles, clipped to the limits, each with the
         nominal's first; every pair of them is a candidate."""
-        uav, c = self.uav, self.config
+        uav = self.uav
         s0 = np.clip(nominal[:, 0], -uav.max_steer, uav.max_steer)
         a0 = np.clip(nominal[:, 1], -uav.max_throttle, uav.max_throttle)
         k = len(s0)
-        offsets = uav.max_steer * np.asarray(c.nominal_steer_offsets, dtype=np.float64)
         steers = np.concatenate([
             s0[:, None],
-            np.clip(s0[:, None] + offsets[None, :], -uav.max_steer, uav.max_steer),
-            np.broadcast_to(uav.max_steer * np.asarray(c.steer_fractions, dtype=np.float64),
-                            (k, len(c.steer_fractions))),
+            np.clip(s0[:, None] + self._steer_offsets[None, :], -uav.max_steer, uav.max_steer),
+            np.broadcast_to(self._steer_values, (k, len(self._steer_values))),
         ], axis=1)
         throttles = np.concatenate([
             a0[:, None],
-            np.broadcast_to(uav.max_throttle * np.asarray(c.throttle_fractions, dtype=np.float64),
-                            (k, len(c.throttle_fractions))),
+            np.broadcast_to(self._throttle_values, (k, len(self._throttle_values))),
         ], axis=1)
         return steers, throttles
 
@@ -365,11 +433,16 @@ class BarrierFilter:
 
     # ------------------------------------------------------------------------------------------
     # Flockmates
-    def flockmates(self, obs: Observation) -> Flockmates:
-        """Each UAV's flockmates in its own frame, from the configured source."""
+    def source(self, obs: Observation) -> str:
+        """Where flockmates are read for `obs`: "neighbours" or "position" ("auto" resolved)."""
         source = self.config.neighbour_source
         if source == "auto":
             source = "neighbours" if "neighbours" in obs else "position"
+        return source
+
+    def flockmates(self, obs: Observation) -> Flockmates:
+        """Each UAV's flockmates in its own frame, from the configured source."""
+        source = self.source(obs)
         active = np.asarray(obs["active"]) > 0.5
         speed = np.asarray(obs["speed"], dtype=np.float64)
         if source == "neighbours":
@@ -394,7 +467,8 @@ class BarrierFilter:
         segment [0, end] (own frame) against the separating line of the pair, metres (inf
         without flockmates); >= 0 keeps the pair barrier."""
         normal, offset = self.separating_lines(speed, mates)
-        reach = np.maximum(np.einsum("kcd,knd->kcn", end, normal), 0.0)
+        reach = np.maximum(end[:, :, None, 0] * normal[:, None, :, 0]
+                           + end[:, :, None, 1] * normal[:, None, :, 1], 0.0)
         slack = offset[:, None, :] - (self._min_gap / 2.0) - reach
         slack = np.where(mates.mask[:, None, :], slack, np.inf)
         return slack.min(axis=2) if slack.shape[2] else np.full(end.shape[:2], np.inf)
@@ -420,7 +494,7 @@ class BarrierFilter:
             np.hypot(mates.position[..., 0], mates.position[..., 1]), 1e-12)[..., None]
         normal = np.where((dist > 1e-12)[..., None], gap / np.maximum(dist, 1e-12)[..., None],
                           toward)
-        offset = np.einsum("knd,knd->kn", normal, 0.5 * (ca + cb))
+        offset = _dot(normal, 0.5 * (ca + cb))
         return normal, offset
 
     # ------------------------------------------------------------------------------------------
@@ -465,16 +539,18 @@ class BarrierFilter:
         return np.where(mates.mask, gap - self._min_gap, np.inf)
 
 
+def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """u . v over the last axis (2): two products and a sum, each its own ufunc call, so no
+    build of numpy can fuse them (as an einsum loop compiled with contraction could)."""
+    return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
+
+
 def closest_points(a0: np.ndarray, d1: np.ndarray, b0: np.ndarray, d2: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Closest points of the segments [a0, a0 + d1] and [b0, b0 + d2], (..., 2) each (Ericson,
     Real-Time Collision Detection, 5.1.9); parallel and zero-length segments included."""
     r = a0 - b0
-    a = np.einsum("...d,...d->...", d1, d1)
-    e = np.einsum("...d,...d->...", d2, d2)
-    f = np.einsum("...d,...d->...", d2, r)
-    c = np.einsum("...d,...d->...", d1, r)
-    b = np.einsum("...d,...d->...", d1, d2)
+    a, e, f, c, b = _dot(d1, d1), _dot(d2, d2), _dot(d2, r), _dot(d1, r), _dot(d1, d2)
     tiny = 1e-12
     denom = a * e - b * b
     safe_a = np.where(a > tiny, a, 1.0)

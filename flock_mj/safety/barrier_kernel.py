@@ -6,7 +6,9 @@ filter's numpy statement (`BarrierFilter.filter_reference`, kept as the definiti
 compare with): the same operations in the same order, without fast-math, so the actions agree
 bit for bit. The candidates' cosines and sines are the one exception: they come from numpy
 (`np.cos` / `np.sin` on the same (K, C) array as the reference's), whose SIMD loops may round
-differently from libm's.
+differently from libm's. The inputs are finite (`BarrierFilter.inputs` and
+`checked_flockmates` refuse the rest): Python's `min` and `max` here and numpy's `np.min` and
+`np.maximum` treat NaN differently.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ _TINY = 1e-12
 def braking(v: float, max_throttle: float) -> float:
     """`barrier.braking_distance` of one speed."""
     v = max(v, 0.0)
-    n = math.floor(v / max_throttle)
+    n = np.floor(v / max_throttle)
     return (n + 1.0) * v - max_throttle * n * (n + 1.0) / 2.0
 
 

@@ -6,12 +6,13 @@ Ring by ring (s_i, s_i+1] around the UAV: the directions in which the segment's
 free part comes within rho of radius s_i+1 (both sets only shrink as s grows). The derivation
 is in docs/safety_filter.md.
 
-`certified` is a compiled loop (numba, no fast-math) that computes, per UAV, exactly the
-quantities of `certified_reference`, the vectorised numpy statement of the same test, kept as
-the definition the tests compare it with. The only arithmetic beyond comparisons and min/max
-is the capsules' arcsin/arccos, which numpy and libm may round differently in the last bit:
-the two agree wherever a needed and an available half-width are not within such rounding
-of each other (tests/test_certificate.py).
+`certified` is a compiled loop (numba, no fast-math) that computes, per UAV, the quantities of
+`certified_reference` that its decisions need (each ring's side half-width once, and only the
+rings some length reaches), with the same operations; `certified_reference`, the vectorised
+numpy statement of the same test, is kept as the definition the tests compare it with. The
+only arithmetic beyond comparisons and min/max is the capsules' arcsin/arccos, which numpy and
+libm may round differently in the last bit: the two agree wherever a needed and an available
+half-width are not within such rounding of each other (tests/test_certificate.py).
 """
 
 from __future__ import annotations
@@ -76,8 +77,10 @@ def _half_width(s: float, length: float, radius: float, side: float) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def certified_loop(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
-               angles: np.ndarray, rings: np.ndarray, rho: float, clearance: float,
-               max_range: float, fan_wraps: bool) -> np.ndarray:
+                   angles: np.ndarray, rings: np.ndarray, rho: float, clearance: float,
+                   max_range: float, fan_wraps: bool) -> np.ndarray:
+    """`certified` on C-contiguous float64 arrays and `Geometry`'s fields, compiled (also
+    called from inside `barrier_kernel.decide`)."""
     k_uavs, n_dir = directions.shape
     n_len = lengths.shape[1]
     n_rays = angles.shape[0]
@@ -93,9 +96,9 @@ def certified_loop(ranges: np.ndarray, directions: np.ndarray, lengths: np.ndarr
     # The sides' half-widths, ring by ring (available at the outer radius, needed at the inner).
     side_hi = np.empty(n_rings)
     side_lo = np.empty(n_rings)
-    for g in range(n_rings):
-        side_hi[g] = math.asin(min(rho / rings[g + 1], 1.0))
-        side_lo[g] = math.asin(min(rho_out / rings[g], 1.0))
+    for g in range(n_rings):  # (a ring at radius 0 is inside every capsule: pi, unused)
+        side_hi[g] = math.asin(min(rho / rings[g + 1], 1.0)) if rings[g + 1] > 0.0 else 0.0
+        side_lo[g] = math.asin(min(rho_out / rings[g], 1.0)) if rings[g] > 0.0 else 0.0
     for k in range(k_uavs):
         # Needed: each segment's (rho + delta)-capsule's half-width at each ring's inner radius.
         # Only the first `used` rings need anything (the rest are -1 for every length), so
