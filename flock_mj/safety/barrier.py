@@ -294,7 +294,7 @@ class BarrierFilter:
         """
         nominal, speed, active, ranges = self.inputs(obs, nominal)
         uav, c = self.uav, self.config
-        mates = self.checked_flockmates(obs)
+        mates = self.flockmates(obs)
         cap = self.speed_cap(mates.sensing_radius)
         steers, throttles, steer, throttle = barrier_kernel.candidates(
             nominal, uav.max_steer, uav.max_throttle, self._steer_offsets, self._steer_values,
@@ -321,7 +321,7 @@ class BarrierFilter:
         length = braking_distance(new_speed, uav.max_throttle)  # (K, C) committed segments
         end = length[..., None] * np.stack([np.cos(steer), np.sin(steer)], axis=-1)
         backup = steer.shape[1] - 1
-        mates = self.checked_flockmates(obs)
+        mates = self.flockmates(obs)
         slack = self.pair_slack(speed, mates, end)  # (K, C)
         cap = self.speed_cap(mates.sensing_radius)
         steers, throttles = self.candidate_grid(nominal)
@@ -380,29 +380,6 @@ class BarrierFilter:
                                  f"{array[~np.isfinite(array)][:6].tolist()}; allowed: finite")
         return FilterInputs(values, speed, active, ranges)
 
-    def checked_flockmates(self, obs: Observation) -> Flockmates:
-        """`flockmates`, refusing non-finite ones: a NaN would otherwise read as no flockmate
-        (a NaN distance is never within the radius) or as a broken barrier.
-
-        Raises:
-            FlockError: a filled "neighbours" slot, or a flying UAV's "position" or "heading",
-                is not finite.
-        """
-        mates = self.flockmates(obs)
-        if self.source(obs) == "neighbours":
-            bad = mates.mask & ~(np.isfinite(mates.position).all(axis=2)
-                                 & np.isfinite(mates.velocity).all(axis=2))
-            what = "filled 'neighbours' slots at (uav, slot)"
-        else:
-            active = np.asarray(obs["active"]) > 0.5
-            bad = active & ~(np.isfinite(np.asarray(obs["position"], dtype=np.float64)).all(axis=1)
-                             & np.isfinite(np.asarray(obs["heading"], dtype=np.float64)))
-            what = "the 'position' or 'heading' of flying UAVs"
-        if bad.any():
-            at = [tuple(int(i) for i in p) for p in np.argwhere(bad)][:6]
-            raise FlockError(f"non-finite flockmates: {what} {at}; allowed: finite values")
-        return mates
-
     def candidate_grid(self, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K, S) steering angles and (K, T) throttles, clipped to the limits, each with the
         nominal's first; every pair of them is a candidate."""
@@ -441,7 +418,14 @@ class BarrierFilter:
         return source
 
     def flockmates(self, obs: Observation) -> Flockmates:
-        """Each UAV's flockmates in its own frame, from the configured source."""
+        """Each UAV's flockmates in its own frame, from the configured source.
+
+        Raises:
+            ConfigError: the "neighbours" source without the "neighbours" observation.
+            FlockError: a filled "neighbours" slot, or a flying UAV's "position" or "heading",
+                is not finite: a NaN would otherwise read as no flockmate (a NaN distance is
+                never within the radius) or as a broken barrier.
+        """
         source = self.source(obs)
         active = np.asarray(obs["active"]) > 0.5
         speed = np.asarray(obs["speed"], dtype=np.float64)
@@ -453,9 +437,16 @@ class BarrierFilter:
             mask = (np.asarray(obs["neighbour_mask"]) > 0.5) & active[:, None]
             radius = self.neighbour_radius
             rel, vel, _ = flockmates.from_slots(obs, speed, radius, self.uav.max_speed)
+            _refuse_non_finite(mask & ~(np.isfinite(rel).all(axis=2)
+                                        & np.isfinite(vel).all(axis=2)),
+                               "filled 'neighbours' slots at (uav, slot)")
             # Full slots may leave flockmates in range out, unless they hold every other UAV.
             saturated = mask.all(axis=1) & (0 < mask.shape[1] < len(speed) - 1)
             return Flockmates(rel, vel, mask, radius, saturated)
+        _refuse_non_finite(active & ~(
+            np.isfinite(np.asarray(obs["position"], dtype=np.float64)).all(axis=1)
+            & np.isfinite(np.asarray(obs["heading"], dtype=np.float64))),
+            "the 'position' or 'heading' of flying UAVs")
         rel, vel, dist = flockmates.from_positions(obs, speed)
         k = len(speed)
         mask = (active[:, None] & active[None, :] & ~np.eye(k, dtype=bool)
@@ -537,6 +528,13 @@ class BarrierFilter:
         ca, cb = closest_points(np.zeros_like(d1), d1, mates.position, d2)
         gap = np.hypot(*(cb - ca).transpose(2, 0, 1))
         return np.where(mates.mask, gap - self._min_gap, np.inf)
+
+
+def _refuse_non_finite(bad: np.ndarray, what: str) -> None:
+    """Raises FlockError naming the first few places where `bad` holds."""
+    if bad.any():
+        at = [tuple(int(i) for i in p) for p in np.argwhere(bad)][:6]
+        raise FlockError(f"non-finite flockmates: {what} {at}; allowed: finite values")
 
 
 def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -7,7 +7,7 @@ compare with): the same operations in the same order, without fast-math, so the 
 bit for bit. The candidates' cosines and sines are the one exception: they come from numpy
 (`np.cos` / `np.sin` on the same (K, C) array as the reference's), whose SIMD loops may round
 differently from libm's. The inputs are finite (`BarrierFilter.inputs` and
-`checked_flockmates` refuse the rest): Python's `min` and `max` here and numpy's `np.min` and
+`flockmates` refuse the rest): Python's `min` and `max` here and numpy's `np.min` and
 `np.maximum` treat NaN differently.
 """
 
@@ -137,12 +137,15 @@ def decide(nominal: np.ndarray, active: np.ndarray, speed: np.ndarray, ranges: n
     action = nominal.copy()
     modified = np.zeros(k_uavs, dtype=np.bool_)
     infeasible = np.zeros(k_uavs, dtype=np.bool_)
+    # Each throttle's new speed and committed length, shared by the candidates that use it
+    # (all but braking straight) and the certificate.
+    grid_speed = np.empty(throttles.shape)
+    grid_length = np.empty(throttles.shape)
+    for k in range(k_uavs):
+        for t in range(n_throttle):
+            grid_speed[k, t] = _clip(speed[k] + throttles[k, t], 0.0, max_speed)
+            grid_length[k, t] = braking(grid_speed[k, t], max_throttle)
     if check_buildings:
-        grid_length = np.empty(throttles.shape)
-        for k in range(k_uavs):
-            for t in range(n_throttle):
-                grid_length[k, t] = braking(
-                    _clip(speed[k] + throttles[k, t], 0.0, max_speed), max_throttle)
         clear = certificate.certified_loop(ranges, steers, grid_length, angles, rings, rho,
                                            clearance, max_range, fan_wraps)
     else:
@@ -163,8 +166,12 @@ def decide(nominal: np.ndarray, active: np.ndarray, speed: np.ndarray, ranges: n
         best, best_cost, feasible = 0, np.inf, False
         fallback, fallback_slack = 0, -np.inf
         for c in range(n_cand):
-            new_speed = _clip(speed[k] + throttle[k, c], 0.0, max_speed)
-            length = braking(new_speed, max_throttle)
+            if c == backup:
+                new_speed = _clip(speed[k] + throttle[k, c], 0.0, max_speed)
+                length = braking(new_speed, max_throttle)
+            else:
+                new_speed = grid_speed[k, c % n_throttle]
+                length = grid_length[k, c % n_throttle]
             end_x, end_y = length * cos_steer[k, c], length * sin_steer[k, c]
             slack = np.inf
             for m in range(n_mates):
