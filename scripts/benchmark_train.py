@@ -5,7 +5,8 @@
   DDPG `train()` on the same sizes (17-300-400-2; SB3 joins the action at the critic's input)
   and a plain eager PyTorch DDPG of the paper's networks (`agent.reference.PlainDDPG`);
   the update's eight largest matrix products alone are timed beside them, the floor of an
-  update on one thread;
+  update on one thread; where oneDNN is usable (`agent.products`), the same update and products
+  by torch.mm too;
 - adam: one Adam step on the same flat (127,001,) parameter (the critic's size, weight decay
   1e-2): flock_mj's `FlatAdam`, `torch.optim.Adam(fused=True)` and `(foreach=True)` (the
   hand-written Adam that FlatAdam replaced is gone; its last timings are in `agent/adam.py`);
@@ -39,7 +40,7 @@ import numpy as np
 import torch
 from benchmarks import interleaved
 
-from flock_mj.agent import flush, presets, swarm, update
+from flock_mj.agent import flush, presets, products, swarm, update
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.ddpg import FlockingDDPG, UpdateInfo
@@ -106,28 +107,33 @@ class UncompiledDDPG(FlockingDDPG):
     def gradients(self, batch: Batch) -> UpdateInfo:
         return UpdateInfo(*update.gradients(self._a, self._ag, self._c, self._cg, self._at,
                                             self._ct, *batch, self.config.gamma, False,
-                                            torch.get_num_threads()))
+                                            torch.get_num_threads(), self.onednn))
 
 
-def largest_products(cfg: DDPGConfig, batch: int) -> Callable[[], object]:
+def largest_products(cfg: DDPGConfig, batch: int, onednn: bool) -> Callable[[], object]:
     """The eight (L, H1) x (H1, H2)-sized matrix products of one update, alone (no other
     work), at the update's shapes: the critic's shared state part, the actor's forward and two
     backward products, the targets' two forward products and the critic's two backward ones
-    (`agent.update`). A floor: what one update costs with nothing but its largest products."""
+    (`agent.update`), through oneDNN or torch.mm (`agent.products`). A floor: what one update
+    costs on one thread with nothing but its largest products."""
     h1, h2 = cfg.hidden
     g = torch.Generator().manual_seed(0)
     x, w = torch.randn(batch, h1, generator=g), torch.randn(h1, h2, generator=g)
     xt, d = torch.randn(h1, batch, generator=g), torch.randn(batch, h2, generator=g)
     out, grad, back = torch.empty(batch, h2), torch.empty(h1, h2), torch.empty(batch, h1)
 
-    def products() -> None:
+    def eight() -> None:
         for _ in range(4):  # forward: shared critic state part, actor, two targets
-            torch.mm(x, w, out=out)
+            products.mm_into(out, x, w, onednn)
         for _ in range(2):  # weight gradients: actor w2, critic w2 (state rows)
-            torch.mm(xt, d, out=grad)
+            products.mm_into(grad, xt, d, onednn)
         for _ in range(2):  # input gradients through w2: actor, critic
-            torch.mm(d, w.t(), out=back)
-    return products
+            products.mm_into(back, d, w.t(), onednn)
+    return eight
+
+
+def _products(onednn: bool) -> str:
+    return "oneDNN" if onednn else "torch.mm"
 
 
 def bench_update(args: argparse.Namespace) -> None:
@@ -139,9 +145,15 @@ def bench_update(args: argparse.Namespace) -> None:
         "flock_mj Flocking-DDPG": sampled(ours.update, replay, args.batch, rng),
         "  same, not forked": sampled(serial.update, replay, args.batch, rng),
         "  same, not compiled": sampled(uncompiled.update, replay, args.batch, rng),
-        "plain eager PyTorch DDPG": sampled(plain.update, replay, args.batch, rng),
-        "its 8 largest products alone": largest_products(cfg, args.batch),
     }
+    if products.USABLE:  # the default runs oneDNN's products; torch.mm's beside them
+        torch_mm = FlockingDDPG(cfg, onednn=False)
+        fns["  same, products by torch.mm"] = sampled(torch_mm.update, replay, args.batch, rng)
+    fns["plain eager PyTorch DDPG"] = sampled(plain.update, replay, args.batch, rng)
+    fns[f"its 8 largest products alone ({_products(ours.onednn)})"] = largest_products(
+        cfg, args.batch, ours.onednn)
+    if products.USABLE:
+        fns["  the same by torch.mm"] = largest_products(cfg, args.batch, False)
     try:
         fns["Stable-Baselines3 DDPG train()"] = sb3_update(cfg, replay)
     except ImportError as e:
@@ -151,8 +163,9 @@ def bench_update(args: argparse.Namespace) -> None:
             fn()
     times = interleaved(fns, args.calls, args.rounds)
     print(f"\nDDPG update, batch {args.batch}, {args.threads} intra-op thread(s) (the forked "
-          f"update's actor half runs on torch's inter-op pool), median of {args.rounds} "
-          f"interleaved rounds x {args.calls} updates (sampling included)")
+          f"update's actor half runs on torch's inter-op pool), its large products by "
+          f"{_products(ours.onednn)}, median of {args.rounds} interleaved rounds x {args.calls} "
+          f"updates (sampling included)")
     ours_s = times["flock_mj Flocking-DDPG"]
     for name, t in times.items():
         print(f"  {name:32s} {t * 1e3:7.3f} ms/update  ({t / ours_s:4.2f}x flock_mj)")

@@ -11,7 +11,7 @@ import pytest
 import torch
 from torch import nn
 
-from flock_mj.agent import flush, update
+from flock_mj.agent import flush, products, update
 from flock_mj.agent import networks as nets
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
@@ -21,6 +21,9 @@ from flock_mj.agent.reference import PlainDDPG, flat_grad
 from flock_mj.agent.replay import Batch, ReplayBuffer
 from flock_mj.env.task import TaskConfig
 from flock_mj.errors import ConfigError
+
+# The update's large products through torch.mm, and through oneDNN where it runs (`products`).
+PRODUCT_PATHS = [False, True] if products.USABLE else [False]
 
 
 def _batch(n: int = 64, seed: int = 1) -> Batch:
@@ -99,8 +102,10 @@ def test_critic_matches_an_independent_torch_nn_forward():
     torch.testing.assert_close(info.mean_q, q.mean(), rtol=1e-5, atol=1e-6)
 
 
-def test_hand_written_gradients_equal_autograd():
-    agent, ref = FlockingDDPG(DDPGConfig(), seed=3), PlainDDPG(DDPGConfig(), seed=3)
+@pytest.mark.parametrize("onednn", PRODUCT_PATHS)
+def test_hand_written_gradients_equal_autograd(onednn):
+    agent = FlockingDDPG(DDPGConfig(), seed=3, onednn=onednn)
+    ref = PlainDDPG(DDPGConfig(), seed=3)
     batch = _batch()
     ref.gradients(batch)
     agent.gradients(batch)
@@ -110,11 +115,12 @@ def test_hand_written_gradients_equal_autograd():
     torch.testing.assert_close(agent.critic_grad, gc, rtol=1e-4, atol=1e-6)
 
 
-def test_forked_update_gives_the_serial_update_bit_for_bit():
+@pytest.mark.parametrize("onednn", PRODUCT_PATHS)
+def test_forked_update_gives_the_serial_update_bit_for_bit(onednn):
     # The actor's half on a second thread (agent.update's fork) reads what the critic's half
     # reads and writes its own buffers, so every parameter stays equal to the bit.
-    forked = FlockingDDPG(DDPGConfig(), seed=5, parallel=True)
-    serial = FlockingDDPG(DDPGConfig(), seed=5, parallel=False)
+    forked = FlockingDDPG(DDPGConfig(), seed=5, parallel=True, onednn=onednn)
+    serial = FlockingDDPG(DDPGConfig(), seed=5, parallel=False, onednn=onednn)
     start = forked.actor.clone()
     for i in range(25):
         batch = _batch(seed=40 + i)
@@ -125,7 +131,8 @@ def test_forked_update_gives_the_serial_update_bit_for_bit():
         assert torch.equal(getattr(forked, name), getattr(serial, name)), name
 
 
-def test_forked_half_follows_the_runs_flush_to_zero():
+@pytest.mark.parametrize("onednn", PRODUCT_PATHS)
+def test_forked_half_follows_the_runs_flush_to_zero(onednn):
     # Training flushes subnormals at one intra-op thread (training.torch_settings); the forked
     # actor half must too, or a forked run would differ from a serial one (agent.flush). States
     # of 1e-36 make subnormal w1 gradients, so flushing changes the result. A first fork at 2
@@ -137,12 +144,12 @@ def test_forked_half_follows_the_runs_flush_to_zero():
     torch.set_num_threads(2)
     forked = {}
     try:
-        FlockingDDPG(DDPGConfig(), seed=3, parallel=True).gradients(tiny)
+        FlockingDDPG(DDPGConfig(), seed=3, parallel=True, onednn=onednn).gradients(tiny)
         torch.set_num_threads(1)
         for on in (False, True):
             grads = []
             for parallel in (True, False):
-                agent = FlockingDDPG(DDPGConfig(), seed=3, parallel=parallel)
+                agent = FlockingDDPG(DDPGConfig(), seed=3, parallel=parallel, onednn=onednn)
                 flush.set_flush_denormal(on)
                 try:
                     agent.gradients(tiny)
@@ -157,9 +164,10 @@ def test_forked_half_follows_the_runs_flush_to_zero():
     assert subnormal.any() and not torch.equal(forked[False], forked[True])
 
 
-def test_compiled_gradients_equal_the_uncompiled_function():
+@pytest.mark.parametrize("onednn", PRODUCT_PATHS)
+def test_compiled_gradients_equal_the_uncompiled_function(onednn):
     # TorchScript hands the skinny products to BLAS with other strides: equal up to rounding.
-    agent, batch = FlockingDDPG(DDPGConfig(), seed=6), _batch(seed=7)
+    agent, batch = FlockingDDPG(DDPGConfig(), seed=6, onednn=onednn), _batch(seed=7)
     agent.gradients(batch)
     actor_grad, critic_grad = torch.zeros_like(agent.actor), torch.zeros_like(agent.critic)
     a_views = agent.actor_layout.views
@@ -170,15 +178,17 @@ def test_compiled_gradients_equal_the_uncompiled_function():
     update.gradients(a_views(agent.actor), a_views(actor_grad), c_views(agent.critic),
                      c_views(critic_grad), a_views(agent.actor_target),
                      c_views(agent.critic_target), *batch, agent.config.gamma, False,
-                     torch.get_num_threads())
+                     torch.get_num_threads(), agent.onednn)
     assert actor_grad.abs().max() > 1e-6 and critic_grad.abs().max() > 1e-3
     # A float32 sum of 64 products in another order: off by a few 64 x 2^-24 of its terms.
     for got, want in ((agent.actor_grad, actor_grad), (agent.critic_grad, critic_grad)):
         torch.testing.assert_close(got, want, rtol=1e-5, atol=64 * 2**-24 * want.abs().max())
 
 
-def test_updates_track_plain_pytorch_ddpg():
-    agent, ref = FlockingDDPG(DDPGConfig(), seed=3), PlainDDPG(DDPGConfig(), seed=3)
+@pytest.mark.parametrize("onednn", PRODUCT_PATHS)
+def test_updates_track_plain_pytorch_ddpg(onednn):
+    agent = FlockingDDPG(DDPGConfig(), seed=3, onednn=onednn)
+    ref = PlainDDPG(DDPGConfig(), seed=3)
     start = agent.critic_target.clone()
     for i in range(5):
         batch = _batch(seed=10 + i)

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from flock_mj.agent import networks as nets
-from flock_mj.agent import update
+from flock_mj.agent import products, update
 from flock_mj.agent.adam import FlatAdam
 from flock_mj.agent.config import DDPGConfig
 from flock_mj.agent.replay import Batch
@@ -29,11 +29,19 @@ class FlockingDDPG:
     tracks (the backward pass is written out), so no call needs `torch.no_grad`."""
 
     def __init__(self, config: DDPGConfig, state_size: int = 17, action_size: int = 2,
-                 seed: int = 0, parallel: bool = True):
+                 seed: int = 0, parallel: bool = True, onednn: bool | None = None):
         self.config = config
         self.parallel = parallel
         """Take the actor's gradient on a second thread beside the critic's (the same bits
         either way; `agent.update`)."""
+        if onednn is None:
+            onednn = products.ONEDNN
+        if onednn and not products.USABLE:
+            raise ValueError("onednn=True, but oneDNN's linear op is not usable in this torch "
+                             "build or on this CPU; allowed here: onednn=False")
+        self.onednn = onednn
+        """Run the (H1, H2) products through oneDNN (`agent.products`; default: where usable).
+        It changes the last bits of those products, so a run's bits depend on it."""
         self.state_size, self.action_size = state_size, action_size
         self.actor_layout = nets.actor_layout(state_size, config.hidden, action_size)
         self.critic_layout = nets.critic_layout(state_size, config.hidden, action_size)
@@ -72,7 +80,7 @@ class FlockingDDPG:
 
     def act(self, state: np.ndarray) -> np.ndarray:
         """Deterministic actions mu(s), normalised to [-1, 1]: (K, S) float32 -> (K, A)."""
-        return nets.actor_forward(self._a, torch.from_numpy(state)).action.numpy()
+        return nets.actor_forward(self._a, torch.from_numpy(state), self.onednn).action.numpy()
 
     def update(self, batch: Batch) -> UpdateInfo:
         """One gradient step of actor and critic on a batch, then the soft target updates.
@@ -94,7 +102,7 @@ class FlockingDDPG:
         s, a, r, s2, not_done = batch
         return UpdateInfo(*update.compiled()(
             self._a, self._ag, self._c, self._cg, self._at, self._ct, s, a, r, s2, not_done,
-            self.config.gamma, self.parallel, torch.get_num_threads()))
+            self.config.gamma, self.parallel, torch.get_num_threads(), self.onednn))
 
     # ------------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, object]:

@@ -16,6 +16,8 @@ from typing import NamedTuple
 
 import torch
 
+from flock_mj.agent import products
+
 
 class Layout:
     """Named slices of a flat parameter vector."""
@@ -82,14 +84,15 @@ class CriticPass(NamedTuple):
     """(L, 1) Q(s, a)."""
 
 
-def actor_forward(p: dict[str, torch.Tensor], state: torch.Tensor) -> ActorPass:
-    """Actor activations; `action` is tanh-squashed to [-1, 1] (normalised units)."""
+def actor_forward(p: dict[str, torch.Tensor], state: torch.Tensor, onednn: bool) -> ActorPass:
+    """Actor activations; `action` is tanh-squashed to [-1, 1] (normalised units). `onednn`:
+    the (H1, H2) layer through oneDNN (`agent.products`)."""
     h1 = torch.addmm(p["b1"], state, p["w1"]).relu_()
-    h2 = torch.addmm(p["b2"], h1, p["w2"]).relu_()
+    h2 = products.linear_relu(p["b2"], h1, p["w2"], onednn)
     return ActorPass(h1, h2, torch.addmm(p["b3"], h2, p["w3"]).tanh_())
 
 
-def critic_state_part(p: dict[str, torch.Tensor], state: torch.Tensor
+def critic_state_part(p: dict[str, torch.Tensor], state: torch.Tensor, onednn: bool
                       ) -> tuple[torch.Tensor, torch.Tensor]:
     """(g1, b2 + g1 W2[:H1]): the first layer and the action-free part of the second.
 
@@ -97,7 +100,7 @@ def critic_state_part(p: dict[str, torch.Tensor], state: torch.Tensor
     the same states (the stored one and mu(s)) share the large (L, H1) x (H1, H2) product.
     """
     g1 = torch.addmm(p["b1"], state, p["w1"]).relu_()
-    return g1, torch.addmm(p["b2"], g1, p["w2_state"])
+    return g1, products.linear(p["b2"], g1, p["w2_state"], onednn)
 
 
 def critic_action_part(p: dict[str, torch.Tensor], g1: torch.Tensor, pre2: torch.Tensor,
@@ -107,10 +110,10 @@ def critic_action_part(p: dict[str, torch.Tensor], g1: torch.Tensor, pre2: torch
     return CriticPass(g1, g2, torch.addmm(p["b3"], g2, p["w3"]))
 
 
-def critic_forward(p: dict[str, torch.Tensor], state: torch.Tensor, action: torch.Tensor
-                   ) -> CriticPass:
+def critic_forward(p: dict[str, torch.Tensor], state: torch.Tensor, action: torch.Tensor,
+                   onednn: bool) -> CriticPass:
     """Critic activations for (L, S) states and (L, A) normalised actions."""
-    return critic_action_part(p, *critic_state_part(p, state), action)
+    return critic_action_part(p, *critic_state_part(p, state, onednn), action)
 
 
 def relu_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
@@ -120,29 +123,30 @@ def relu_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
 
 
 def actor_backward(p: dict[str, torch.Tensor], g: dict[str, torch.Tensor], state: torch.Tensor,
-                   fwd: ActorPass, d_action: torch.Tensor) -> None:
+                   fwd: ActorPass, d_action: torch.Tensor, onednn: bool) -> None:
     """Writes d(loss)/d(actor parameters) into the views `g`, given d(loss)/d(action)."""
     dz3 = d_action * (1.0 - fwd.action * fwd.action)
     torch.mm(fwd.h2.t(), dz3, out=g["w3"])
     torch.sum(dz3, 0, out=g["b3"])
     dh2 = relu_grad(torch.mm(dz3, p["w3"].t()), fwd.h2)
-    torch.mm(fwd.h1.t(), dh2, out=g["w2"])
+    products.mm_into(g["w2"], fwd.h1.t(), dh2, onednn)
     torch.sum(dh2, 0, out=g["b2"])
-    dh1 = relu_grad(torch.mm(dh2, p["w2"].t()), fwd.h1)
+    dh1 = relu_grad(products.mm(dh2, p["w2"].t(), onednn), fwd.h1)
     torch.mm(state.t(), dh1, out=g["w1"])
     torch.sum(dh1, 0, out=g["b1"])
 
 
 def critic_backward(p: dict[str, torch.Tensor], g: dict[str, torch.Tensor], state: torch.Tensor,
-                    action: torch.Tensor, fwd: CriticPass, d_q: torch.Tensor) -> None:
+                    action: torch.Tensor, fwd: CriticPass, d_q: torch.Tensor, onednn: bool
+                    ) -> None:
     """Writes d(loss)/d(critic parameters) into the views `g`, given d(loss)/dQ (L, 1)."""
     torch.mm(fwd.g2.t(), d_q, out=g["w3"])
     torch.sum(d_q, 0, out=g["b3"])
     dg2 = relu_grad(d_q * p["w3"].view(1, -1), fwd.g2)  # (L, 1) x (1, H2): an outer product
-    torch.mm(fwd.g1.t(), dg2, out=g["w2_state"])
+    products.mm_into(g["w2_state"], fwd.g1.t(), dg2, onednn)
     torch.mm(action.t(), dg2, out=g["w2_action"])
     torch.sum(dg2, 0, out=g["b2"])
-    dg1 = relu_grad(torch.mm(dg2, p["w2_state"].t()), fwd.g1)
+    dg1 = relu_grad(products.mm(dg2, p["w2_state"].t(), onednn), fwd.g1)
     torch.mm(state.t(), dg1, out=g["w1"])
     torch.sum(dg1, 0, out=g["b1"])
 

@@ -234,9 +234,12 @@ class Trainer:
 
     def export_policy(self, path: str | Path, meta: dict[str, Any] | None = None) -> None:
         """Writes the actor alone (a few hundred kB) with the config to rebuild it."""
+        run: dict[str, Any] = {"episodes": self.episode, "updates": self.updates,
+                               "train_wall_s": round(self.wall_s, 1)}
+        if isinstance(self.agent, FlockingDDPG):  # which products trained it (agent.products)
+            run["large_products"] = "oneDNN" if self.agent.onednn else "torch.mm"
         config = {**to_dict(self.config), "resolved_task": to_dict(self.task_config),
-                  "meta": {"episodes": self.episode, "updates": self.updates,
-                           "train_wall_s": round(self.wall_s, 1), **(meta or {})}}
+                  "meta": {**run, **(meta or {})}}
         checkpoint.save_atomic({"format": checkpoint.POLICY_FORMAT, "config": json.dumps(config),
                                 "actor": self.agent.actor.clone()}, path)
 
