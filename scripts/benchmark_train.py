@@ -6,12 +6,15 @@
   and a plain eager PyTorch DDPG of the paper's networks (`agent.reference.PlainDDPG`);
   the update's eight largest matrix products alone are timed beside them, the floor of an
   update on one thread; where oneDNN is usable (`agent.products`), the same update and products
-  by torch.mm too;
+  by the other product path too (oneDNN beside the default torch.mm);
 - adam: one Adam step on the same flat (127,001,) parameter (the critic's size, weight decay
   1e-2): flock_mj's `FlatAdam`, `torch.optim.Adam(fused=True)` and `(foreach=True)` (the
   hand-written Adam that FlatAdam replaced is gone; its last timings are in `agent/adam.py`);
 - step: the training step and its parts at K = 3 (environment, noisy inference, storing,
   sampling, update);
+- p1-step: whole Protocol I training steps (`--preset table2_mixed_p1`), the update's large
+  products by torch.mm (the default) and by oneDNN, two trainers of one seed interleaved
+  (`--p1-episodes`);
 - swarm: ms per update of the large-flock learner (`--preset swarm_shielded`'s networks, deep
   sets and attention): `SwarmDDPG.update` (compiled by TorchScript, the actor's gradient on
   a second thread) against the same on one thread (`parallel=False`), the same update
@@ -55,7 +58,7 @@ from flock_mj.agent.training import Trainer, train_config
 from flock_mj.policy_api import Observation
 from flock_mj.safety.barrier import BarrierFilter, Decision
 
-SECTIONS = ("update", "adam", "step", "swarm", "swarm-step")
+SECTIONS = ("update", "adam", "step", "p1-step", "swarm", "swarm-step")
 
 
 def filled_replay(cfg: DDPGConfig, seed: int = 0) -> ReplayBuffer:
@@ -146,14 +149,16 @@ def bench_update(args: argparse.Namespace) -> None:
         "  same, not forked": sampled(serial.update, replay, args.batch, rng),
         "  same, not compiled": sampled(uncompiled.update, replay, args.batch, rng),
     }
-    if products.USABLE:  # the default runs oneDNN's products; torch.mm's beside them
-        torch_mm = FlockingDDPG(cfg, onednn=False)
-        fns["  same, products by torch.mm"] = sampled(torch_mm.update, replay, args.batch, rng)
+    other = not ours.onednn  # the other product path, beside the default (agent.products)
+    if products.USABLE:
+        twin = FlockingDDPG(cfg, onednn=other)
+        fns[f"  same, products by {_products(other)}"] = sampled(twin.update, replay,
+                                                                 args.batch, rng)
     fns["plain eager PyTorch DDPG"] = sampled(plain.update, replay, args.batch, rng)
     fns[f"its 8 largest products alone ({_products(ours.onednn)})"] = largest_products(
         cfg, args.batch, ours.onednn)
     if products.USABLE:
-        fns["  the same by torch.mm"] = largest_products(cfg, args.batch, False)
+        fns[f"  the same by {_products(other)}"] = largest_products(cfg, args.batch, other)
     try:
         fns["Stable-Baselines3 DDPG train()"] = sb3_update(cfg, replay)
     except ImportError as e:
@@ -220,6 +225,41 @@ def bench_step(args: argparse.Namespace) -> None:
         print(f"  {name:32s} {t * 1e3:7.3f} ms")
     print(f"  {'full step (3 episodes)':32s} {step_s * 1e3:7.3f} ms; 188,593 steps (the shipped "
           f"Protocol I run) take {188_593 * step_s / 60:.1f} min at this rate (goal: 5 min)")
+
+
+def bench_p1_step(args: argparse.Namespace) -> None:
+    """Whole Protocol I training steps (`--preset table2_mixed_p1`, K drawn from 3, 5, 7), two
+    trainers of one seed with the update's large products by torch.mm (the default) and by
+    oneDNN (`agent.products`), their episodes interleaved in one process. The two differ in the last
+    bits of those products, so their episodes part after a few; per update, they compare."""
+    if not products.USABLE:
+        print("\n(p1-step skipped: oneDNN's linear op is not usable here)")
+        return
+    values = presets.merged(presets.preset("table2_mixed_p1"),
+                            {"progress": False, "tensorboard": False})
+    trainers: dict[str, Trainer] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, onednn in enumerate((False, True)):
+            trainer = Trainer(train_config({**values, "run_dir": f"{tmp}/{i}"}))
+            trainer.agent = FlockingDDPG(trainer.config.agent, trainer.task_config.state_size,
+                                         2, seed=trainer.config.seed, onednn=onednn)
+            trainers[_products(onednn)] = trainer
+    per_update: dict[str, list[float]] = {name: [] for name in trainers}
+    for _ in range(args.p1_episodes):
+        for name, trainer in trainers.items():
+            updates, start = trainer.updates, time.perf_counter()
+            trainer.run_episode()
+            if trainer.updates > updates:  # after the replay's learning_starts
+                per_update[name].append((time.perf_counter() - start)
+                                        / (trainer.updates - updates))
+    print(f"\nProtocol I training step (table2_mixed_p1, one update per step after "
+          f"{trainers['torch.mm'].config.agent.learning_starts} steps), {args.threads} thread(s), "
+          f"median over the episodes with updates of {args.p1_episodes} interleaved episodes each")
+    ours = float(np.median(per_update["torch.mm"]))
+    for name, times in per_update.items():
+        t = float(np.median(times))
+        print(f"  products by {name:9s} {t * 1e3:7.3f} ms/step  ({t / ours:4.2f}x torch.mm; "
+              f"{len(times)} episodes, {trainers[name].updates:,} updates)")
 
 
 def bench_swarm(args: argparse.Namespace) -> None:
@@ -330,6 +370,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--calls", type=int, default=100)
     parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--p1-episodes", type=int, default=60,
+                        help="episodes per trainer of the p1-step section")
     parser.add_argument("--swarm-sizes", type=int, nargs="+", default=[20],
                         help="flock sizes of the swarm-step section")
     args = parser.parse_args()
@@ -338,7 +380,8 @@ def main() -> None:
     flush.set_flush_denormal(True)
     for section in args.only:
         {"update": bench_update, "adam": bench_adam, "step": bench_step,
-         "swarm": bench_swarm, "swarm-step": bench_swarm_step}[section](args)
+         "p1-step": bench_p1_step, "swarm": bench_swarm,
+         "swarm-step": bench_swarm_step}[section](args)
 
 
 if __name__ == "__main__":

@@ -42,6 +42,7 @@ VERBATIM: dict[str, str] = {
     "swarm-v1-seeds": "docs/results/swarm_v1_seeds.md",
     "seeds-p1": "docs/results/seeds_p1_mixed.md",
     "seeds-p1-compiled": "docs/results/seeds_p1_compiled.md",
+    "seeds-p1-onednn": "docs/results/seeds_p1_onednn.md",
     "seeds-p2": "docs/results/seeds_p2.md",
     "seeds-p1-k3": "docs/results/seeds_p1_k3.md",
     "seeds-mappo-b1": "docs/results/seeds_mappo_b1.md",

@@ -245,9 +245,11 @@ def test_no_module_probes_a_policy(path: Path) -> None:
     assert found == [], "declare the capability on the policy class instead"
 
 
-FOREIGN_INTEROP = frozenset({"_address"})
+FOREIGN_INTEROP = frozenset({"_address", "_linear_pointwise"})
 """Underscored names of other libraries that are their interface: MuJoCo's bindings give the
-mjModel/mjData pointer for C interop only as `_address` (flock_mj.env.rays)."""
+mjModel/mjData pointer for C interop only as `_address` (flock_mj.env.rays), and torch names its
+oneDNN linear op only `torch.ops.mkldnn._linear_pointwise` (flock_mj.agent.products, which
+falls back to torch.mm where the op is missing)."""
 
 
 def _private_reads(path: Path) -> list[str]:

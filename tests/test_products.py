@@ -98,25 +98,27 @@ def test_learner_refuses_onednn_where_it_cannot_run(monkeypatch):
 
 
 def test_absent_op_raises_a_clear_error():
+    # Where oneDNN cannot run, TorchScript compiles this stand-in into the update instead.
     x, w, bias, _ = _operands()
-    with pytest.raises(RuntimeError, match="not usable"):
-        products._absent(x, w.t(), bias, "none")
+    for op in (products.unusable_op, torch.jit.script(products.unusable_op)):
+        with pytest.raises((RuntimeError, torch.jit.Error), match="not usable"):
+            op(x, w.t(), bias, "none")
 
 
 @pytest.mark.parametrize("value", ["yes", "2", ""])
 def test_environment_switch_refuses_other_values(monkeypatch, value):
     monkeypatch.setenv(products.ENV_VAR, value)
     with pytest.raises(ValueError, match=f"{products.ENV_VAR}={value!r}; allowed: 0"):
-        products._requested()
+        products.requested()
 
 
 def test_environment_switch_reads_zero_and_one(monkeypatch):
     monkeypatch.setenv(products.ENV_VAR, "0")
-    assert products._requested() is False
+    assert products.requested() is False
     monkeypatch.setenv(products.ENV_VAR, "1")
-    assert products._requested() is True
+    assert products.requested() is True
     monkeypatch.delenv(products.ENV_VAR)
-    assert products._requested() is True
+    assert products.requested() is False  # torch.mm unless asked (agent.products says why)
 
 
 @pytest.mark.parametrize("onednn", [False, True] if products.USABLE else [False])

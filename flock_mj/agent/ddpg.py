@@ -37,11 +37,13 @@ class FlockingDDPG:
         if onednn is None:
             onednn = products.ONEDNN
         if onednn and not products.USABLE:
-            raise ValueError("onednn=True, but oneDNN's linear op is not usable in this torch "
-                             "build or on this CPU; allowed here: onednn=False")
+            raise ValueError(f"onednn=True (or {products.ENV_VAR}=1), but oneDNN's linear op "
+                             "is not usable in this torch build or on this CPU; allowed here: "
+                             "onednn=False")
         self.onednn = onednn
-        """Run the (H1, H2) products through oneDNN (`agent.products`; default: where usable).
-        It changes the last bits of those products, so a run's bits depend on it."""
+        """Run the (H1, H2) products through oneDNN, not torch.mm (`agent.products`; default
+        False unless FLOCK_MJ_ONEDNN=1). It changes the last bits of those products, so a
+        run's bits depend on it."""
         self.state_size, self.action_size = state_size, action_size
         self.actor_layout = nets.actor_layout(state_size, config.hidden, action_size)
         self.critic_layout = nets.critic_layout(state_size, config.hidden, action_size)

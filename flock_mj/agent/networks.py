@@ -6,7 +6,9 @@ so that one fused Adam call and one lerp soft update cover all of its parameters
 Why hand-written backprop: at batch 64 an update is mostly per-op overhead, and autograd's
 bookkeeping made the plain eager DDPG of the same networks about 2x slower per update
 (`python scripts/benchmark_train.py --only update`). `tests/test_agent.py` checks these gradients
-against autograd on `reference.py`'s modules.
+against autograd on `reference.py`'s modules. The (H1, H2)-sized products, most of an update's
+arithmetic, go through `agent.products` (torch.mm, or oneDNN on request) by the `onednn` flag
+each pass takes.
 """
 
 from __future__ import annotations

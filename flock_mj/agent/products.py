@@ -1,5 +1,5 @@
-"""The update's large matrix products, (64, 300) x (300, 400) at the default sizes, through
-oneDNN where torch has it.
+"""The update's large matrix products, (64, 300) x (300, 400) at the default sizes: torch.mm,
+or oneDNN on request.
 
 torch's x86 CPU wheels hand float32 `torch.mm` to MKL, which on the development machine's AMD
 CPU (EPYC, Zen 5, AVX-512) ran its AVX2 kernels; oneDNN, built into the same wheels, picks its
@@ -13,10 +13,14 @@ cost per call made the first layer's 2x slower.
 `mm(a, b, onednn)` is a @ b, `mm_into` writes it into a buffer, and `linear(bias, x, w,
 onednn)` / `linear_relu(...)` are x @ w + bias (then torch's ReLU): the product through oneDNN's
 `torch.ops.mkldnn._linear_pointwise` when `onednn` is true, else `torch.mm` / `torch.addmm`
-(then exactly the update as it ran before oneDNN). The learner passes its own flag
-(`FlockingDDPG(onednn=...)`), whose default `ONEDNN` is true on x86 builds with oneDNN and
-false elsewhere (ARM, builds without it) or with `FLOCK_MJ_ONEDNN=0` in the environment at
-import. The two are float32 sums of the same products in other orders, so they agree to float32
+(then exactly the update as it ran before this module). The learner passes its own flag,
+`FlockingDDPG(onednn=...)`, whose default `ONEDNN` is False unless `FLOCK_MJ_ONEDNN=1` is in the
+environment at import; True where the op is missing (ARM, builds without oneDNN) is refused.
+torch.mm stays the default: oneDNN made a Protocol I training step 1.10-1.16x faster on this
+machine, but five seeds retrained with it came out below the shipped five in mean success
+(96.3 / 95.6 / 93.7 % at K = 3 / 5 / 7, below those seeds' 95 % intervals at every K;
+docs/results.md#is-it-luck-training-seeds), and five seeds cannot tell luck from a cost.
+The two paths are float32 sums of the same products in other orders, so they agree to float32
 rounding, not to the bit (`tests/test_products.py`); each is deterministic on a machine at a
 fixed thread count. `ONEDNN_MAX_CPU_ISA=AVX2` runs oneDNN's AVX2 kernels (CI's second pass);
 at these shapes they gave the AVX-512 kernels' bits (a one-off check).
@@ -30,7 +34,7 @@ import platform
 import torch
 
 ENV_VAR = "FLOCK_MJ_ONEDNN"
-"""Set it to 0 before import to keep every product on torch.mm / torch.addmm."""
+"""Set it to 1 before import to make oneDNN the learner's default."""
 
 
 def onednn_usable() -> bool:
@@ -47,20 +51,20 @@ def onednn_usable() -> bool:
     return True
 
 
-def _requested() -> bool:
-    value = os.environ.get(ENV_VAR, "1")
+def requested() -> bool:
+    """What the environment asks for: `FLOCK_MJ_ONEDNN` unset or 0 (torch.mm), or 1 (oneDNN)."""
+    value = os.environ.get(ENV_VAR, "0")
     if value not in ("0", "1"):
-        raise ValueError(f"{ENV_VAR}={value!r}; allowed: 0 (torch.mm) or 1 (oneDNN where "
-                         "usable)")
+        raise ValueError(f"{ENV_VAR}={value!r}; allowed: 0 (torch.mm, the default) or 1 "
+                         "(oneDNN)")
     return value == "1"
 
 
 USABLE = onednn_usable()
 """Whether oneDNN's linear op can run here."""
 
-ONEDNN = _requested() and USABLE
-"""The default of `FlockingDDPG(onednn=...)`: oneDNN where usable, unless the environment
-says 0."""
+ONEDNN = requested()
+"""The default of `FlockingDDPG(onednn=...)`: False (torch.mm) unless the environment says 1."""
 
 
 def _onednn_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,
@@ -69,13 +73,15 @@ def _onednn_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | N
     return torch.ops.mkldnn._linear_pointwise(x, weight, bias, attr, [], "")
 
 
-def _absent(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,
-            attr: str) -> torch.Tensor:
+def unusable_op(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,
+                attr: str) -> torch.Tensor:
+    """Stands in for oneDNN's op where it cannot run (so TorchScript never compiles a call to
+    an op this build lacks); `FlockingDDPG` refuses onednn=True there first."""
     raise RuntimeError("oneDNN's linear op (torch.ops.mkldnn._linear_pointwise) is not usable "
                        "in this torch build or on this CPU; use onednn=False")
 
 
-_linear_op = _onednn_linear if USABLE else _absent  # compiled only where the op exists
+_linear_op = _onednn_linear if USABLE else unusable_op  # compiled only where the op exists
 
 
 def mm(a: torch.Tensor, b: torch.Tensor, onednn: bool) -> torch.Tensor:
