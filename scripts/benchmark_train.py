@@ -244,14 +244,14 @@ def bench_p1_step(args: argparse.Namespace) -> None:
             trainer.agent = FlockingDDPG(trainer.config.agent, trainer.task_config.state_size,
                                          2, seed=trainer.config.seed, onednn=onednn)
             trainers[_products(onednn)] = trainer
-    per_update: dict[str, list[float]] = {name: [] for name in trainers}
-    for _ in range(args.p1_episodes):
-        for name, trainer in trainers.items():
-            updates, start = trainer.updates, time.perf_counter()
-            trainer.run_episode()
-            if trainer.updates > updates:  # after the replay's learning_starts
-                per_update[name].append((time.perf_counter() - start)
-                                        / (trainer.updates - updates))
+        per_update: dict[str, list[float]] = {name: [] for name in trainers}
+        for _ in range(args.p1_episodes):
+            for name, trainer in trainers.items():
+                updates, start = trainer.updates, time.perf_counter()
+                trainer.run_episode()
+                if trainer.updates > updates:  # after the replay's learning_starts
+                    per_update[name].append((time.perf_counter() - start)
+                                            / (trainer.updates - updates))
     print(f"\nProtocol I training step (table2_mixed_p1, one update per step after "
           f"{trainers['torch.mm'].config.agent.learning_starts} steps), {args.threads} thread(s), "
           f"median over the episodes with updates of {args.p1_episodes} interleaved episodes each")

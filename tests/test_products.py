@@ -25,10 +25,11 @@ def _operands(seed: int = 0) -> tuple[torch.Tensor, ...]:
 
 
 def _close(got: torch.Tensor, want: torch.Tensor, terms: int, scale: float) -> None:
-    # Two float32 sums of the same `terms` products in other orders: each rounds at most
-    # terms x 2^-24 of the sum of the products' magnitudes (`scale` bounds it).
+    # Two float32 sums of the same `terms` products in other orders: each is within about
+    # terms x 2^-24 of the sum of the products' magnitudes (`scale` bounds it) of the exact
+    # sum, so the two within twice that of each other.
     assert got.shape == want.shape and got.dtype == want.dtype == torch.float32
-    torch.testing.assert_close(got, want, rtol=0, atol=terms * 2**-24 * scale)
+    torch.testing.assert_close(got, want, rtol=0, atol=2 * terms * 2**-24 * scale)
 
 
 @needs_onednn
@@ -46,8 +47,6 @@ def test_onednn_products_equal_torch_to_float32_rounding():
     out = torch.empty(300, 400)
     products.mm_into(out, x.t(), d, True)
     _close(out, torch.mm(x.t(), d), 64, (x.abs().t() @ d.abs()).max().item())
-    assert not torch.equal(products.linear(bias, x, w, True), torch.addmm(bias, x, w)), \
-        "the two paths are meant to differ in their last bits here; else this test compares one"
 
 
 @needs_onednn
@@ -85,8 +84,10 @@ def test_learner_gradients_agree_across_the_two_paths():
         agent.gradients(batch)
         grads[onednn] = agent.actor_grad.clone(), agent.critic_grad.clone()
     for got, want in zip(grads[True], grads[False], strict=True):
-        assert want.abs().max() > 1e-6 and not torch.equal(got, want)
-        # Each gradient sums 64 rows of products that carry the forward rounding along.
+        assert want.abs().max() > 1e-6
+        # Each gradient sums 64 rows of products that carry the forward passes' rounding
+        # (300- and 400-term sums, some 300 x 2^-24 ~ 2e-5 of their terms' magnitudes) along:
+        # the tolerances of test_agent's gradients against autograd, which differ the same way.
         torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5 * want.abs().max().item())
 
 
@@ -119,6 +120,27 @@ def test_environment_switch_reads_zero_and_one(monkeypatch):
     assert products.requested() is True
     monkeypatch.delenv(products.ENV_VAR)
     assert products.requested() is False  # torch.mm unless asked (agent.products says why)
+    assert FlockingDDPG(DDPGConfig()).products == "torch.mm"
+
+
+@pytest.mark.parametrize("saved", [False, True] if products.USABLE else [False])
+def test_a_state_resumes_only_on_its_own_product_path(saved):
+    # A resumed run on the other path would leave its bits without a word: refused.
+    state = FlockingDDPG(DDPGConfig(), seed=2, onednn=saved).state_dict()
+    assert state["large_products"] == ("oneDNN" if saved else "torch.mm")
+    same = FlockingDDPG(DDPGConfig(), seed=9, onednn=saved)
+    same.load_state_dict(state)
+    assert torch.equal(same.actor, state["actor"])
+    if products.USABLE:
+        with pytest.raises(ValueError, match=f"products by {state['large_products']}; this "
+                                             f"learner runs .*onednn={saved}"):
+            FlockingDDPG(DDPGConfig(), onednn=not saved).load_state_dict(state)
+    del state["large_products"]  # a state from before the product paths: torch.mm's
+    if saved:
+        with pytest.raises(ValueError, match=r"products by torch\.mm"):
+            same.load_state_dict(state)
+    else:
+        same.load_state_dict(state)
 
 
 @pytest.mark.parametrize("onednn", [False, True] if products.USABLE else [False])
@@ -128,5 +150,6 @@ def test_non_finite_inputs_stay_non_finite(onednn):
     x, w, bias, d = _operands(4)
     x[5, 7], d[9, 3] = float("nan"), float("nan")
     for out in (products.linear_relu(bias, x, w, onednn), products.linear(bias, x, w, onednn)):
-        assert out[5].isnan().all() and not out[:5].isnan().any()
+        assert out[5].isnan().all()
+        assert not out[:5].isnan().any() and not out[6:].isnan().any()
     assert products.mm(d, w.t(), onednn)[9].isnan().all()

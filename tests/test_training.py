@@ -271,6 +271,8 @@ def test_policy_checkpoint_rebuilds_network_and_task(trained):
     assert isinstance(policy, ActorPolicy)
     assert policy.task_config == trainer.task_config and policy.agent_config.hidden == (32, 32)
     assert policy.task_config.world.side == 400.0
+    assert isinstance(trainer.agent, FlockingDDPG)
+    assert policy.meta["large_products"] == trainer.agent.products
     saved = checkpoint.load(path, (checkpoint.POLICY_FORMAT,))["actor"]
     assert torch.equal(saved, trainer.agent.actor)
     assert not torch.equal(trainer.agent.actor, FlockingDDPG(trainer.config.agent, seed=5).actor)

@@ -35,7 +35,7 @@ class FlockingDDPG:
         """Take the actor's gradient on a second thread beside the critic's (the same bits
         either way; `agent.update`)."""
         if onednn is None:
-            onednn = products.ONEDNN
+            onednn = products.requested()
         if onednn and not products.USABLE:
             raise ValueError(f"onednn=True (or {products.ENV_VAR}=1), but oneDNN's linear op "
                              "is not usable in this torch build or on this CPU; allowed here: "
@@ -43,7 +43,7 @@ class FlockingDDPG:
         self.onednn = onednn
         """Run the (H1, H2) products through oneDNN, not torch.mm (`agent.products`; default
         False unless FLOCK_MJ_ONEDNN=1). It changes the last bits of those products, so a
-        run's bits depend on it."""
+        run's bits depend on it, and its checkpoints record it."""
         self.state_size, self.action_size = state_size, action_size
         self.actor_layout = nets.actor_layout(state_size, config.hidden, action_size)
         self.critic_layout = nets.critic_layout(state_size, config.hidden, action_size)
@@ -112,9 +112,27 @@ class FlockingDDPG:
             "actor": self.actor.clone(), "critic": self.critic.clone(),
             "actor_target": self.actor_target.clone(), "critic_target": self.critic_target.clone(),
             "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "large_products": self.products,
         }
 
+    @property
+    def products(self) -> str:
+        """Which product path this learner runs: "oneDNN" or "torch.mm"."""
+        return "oneDNN" if self.onednn else "torch.mm"
+
     def load_state_dict(self, state: dict[str, object]) -> None:
+        """Restores a `state_dict`; one from before the product paths ran torch.mm.
+
+        Raises:
+            ValueError: it was saved by the other product path (a resumed run would leave its
+                bits: build the learner with the saved path).
+        """
+        saved = state.get("large_products", "torch.mm")
+        if saved != self.products:
+            raise ValueError(f"the state was saved with the update's large products by {saved}; "
+                             f"this learner runs {self.products}: build it with "
+                             f"onednn={saved == 'oneDNN'} ({products.ENV_VAR}="
+                             f"{int(saved == 'oneDNN')}) to resume it")
         for name in ("actor", "critic", "actor_target", "critic_target"):
             value = state[name]
             assert isinstance(value, torch.Tensor)

@@ -5,7 +5,7 @@ torch's x86 CPU wheels hand float32 `torch.mm` to MKL, which on the development 
 CPU (EPYC, Zen 5, AVX-512) ran its AVX2 kernels; oneDNN, built into the same wheels, picks its
 kernels by the CPU's instruction sets. There a (64, 300) x (300, 400) product took 94-121 us
 through oneDNN against 176-197 us through MKL (one-off timings; 185 us through oneDNN with
-`ONEDNN_MAX_CPU_ISA=AVX2`), and the update's eight such products 0.93-0.94 against 1.50-1.51 ms
+`ONEDNN_MAX_CPU_ISA=AVX2`), and the update's eight such products 0.92-0.94 against 1.50-1.51 ms
 (`python scripts/benchmark_train.py --only update` prints both). The small products (the
 17-wide first layer, the action's columns, the output layer) stay with torch: oneDNN's fixed
 cost per call made the first layer's 2x slower.
@@ -14,12 +14,14 @@ cost per call made the first layer's 2x slower.
 onednn)` / `linear_relu(...)` are x @ w + bias (then torch's ReLU): the product through oneDNN's
 `torch.ops.mkldnn._linear_pointwise` when `onednn` is true, else `torch.mm` / `torch.addmm`
 (then exactly the update as it ran before this module). The learner passes its own flag,
-`FlockingDDPG(onednn=...)`, whose default `ONEDNN` is False unless `FLOCK_MJ_ONEDNN=1` is in the
-environment at import; True where the op is missing (ARM, builds without oneDNN) is refused.
+`FlockingDDPG(onednn=...)`, whose default (`requested`) is False unless `FLOCK_MJ_ONEDNN=1` is
+in the environment when the learner is built; True where the op is missing (ARM, builds without
+oneDNN) is refused, and so is resuming a checkpoint with the other path.
 torch.mm stays the default: oneDNN made a Protocol I training step 1.10-1.16x faster on this
 machine, but five seeds retrained with it came out below the shipped five in mean success
 (96.3 / 95.6 / 93.7 % at K = 3 / 5 / 7, below those seeds' 95 % intervals at every K;
-docs/results.md#is-it-luck-training-seeds), and five seeds cannot tell luck from a cost.
+docs/results.md#is-it-luck-training-seeds), and five seeds cannot tell luck from a cost of
+the other rounding.
 The two paths are float32 sums of the same products in other orders, so they agree to float32
 rounding, not to the bit (`tests/test_products.py`); each is deterministic on a machine at a
 fixed thread count. `ONEDNN_MAX_CPU_ISA=AVX2` runs oneDNN's AVX2 kernels (CI's second pass);
@@ -34,7 +36,7 @@ import platform
 import torch
 
 ENV_VAR = "FLOCK_MJ_ONEDNN"
-"""Set it to 1 before import to make oneDNN the learner's default."""
+"""Set it to 1 to make oneDNN the default of learners built afterwards (`requested`)."""
 
 
 def onednn_usable() -> bool:
@@ -52,7 +54,8 @@ def onednn_usable() -> bool:
 
 
 def requested() -> bool:
-    """What the environment asks for: `FLOCK_MJ_ONEDNN` unset or 0 (torch.mm), or 1 (oneDNN)."""
+    """The default of `FlockingDDPG(onednn=None)`, read when a learner is built:
+    `FLOCK_MJ_ONEDNN` unset or 0 (torch.mm), or 1 (oneDNN)."""
     value = os.environ.get(ENV_VAR, "0")
     if value not in ("0", "1"):
         raise ValueError(f"{ENV_VAR}={value!r}; allowed: 0 (torch.mm, the default) or 1 "
@@ -63,8 +66,6 @@ def requested() -> bool:
 USABLE = onednn_usable()
 """Whether oneDNN's linear op can run here."""
 
-ONEDNN = requested()
-"""The default of `FlockingDDPG(onednn=...)`: False (torch.mm) unless the environment says 1."""
 
 
 def _onednn_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,

@@ -237,7 +237,7 @@ class Trainer:
         run: dict[str, Any] = {"episodes": self.episode, "updates": self.updates,
                                "train_wall_s": round(self.wall_s, 1)}
         if isinstance(self.agent, FlockingDDPG):  # which products trained it (agent.products)
-            run["large_products"] = "oneDNN" if self.agent.onednn else "torch.mm"
+            run["large_products"] = self.agent.products
         config = {**to_dict(self.config), "resolved_task": to_dict(self.task_config),
                   "meta": {**run, **(meta or {})}}
         checkpoint.save_atomic({"format": checkpoint.POLICY_FORMAT, "config": json.dumps(config),
