@@ -227,6 +227,31 @@ def bench_step(args: argparse.Namespace) -> None:
           f"Protocol I run) take {188_593 * step_s / 60:.1f} min at this rate (goal: 5 min)")
 
 
+def interleaved_episodes(trainers: dict[str, Trainer], episodes: int, untimed: int,
+                         count: Callable[[Trainer], int]
+                         ) -> tuple[dict[str, list[float]], dict[str, list[dict[str, float]]]]:
+    """Each trainer runs `episodes` episodes, one of each in turn; returns, per trainer, the
+    seconds per unit of `count` (steps or updates) of every episode after the first `untimed`
+    that added some, and every episode's log row."""
+    per_unit: dict[str, list[float]] = {name: [] for name in trainers}
+    rows: dict[str, list[dict[str, float]]] = {name: [] for name in trainers}
+    for episode in range(episodes):
+        for name, trainer in trainers.items():
+            before, start = count(trainer), time.perf_counter()
+            rows[name].append(trainer.run_episode())
+            added = count(trainer) - before
+            if episode >= untimed and added:
+                per_unit[name].append((time.perf_counter() - start) / added)
+    return per_unit, rows
+
+
+def medians_against(times: dict[str, list[float]], reference: str
+                    ) -> dict[str, tuple[float, float]]:
+    """Each entry's median, and its ratio to the median of `reference`."""
+    ref = float(np.median(times[reference]))
+    return {name: (float(np.median(t)), float(np.median(t)) / ref) for name, t in times.items()}
+
+
 def bench_p1_step(args: argparse.Namespace) -> None:
     """Whole Protocol I training steps (`--preset table2_mixed_p1`, K drawn from 3, 5, 7), two
     trainers of one seed with the update's large products by torch.mm (the default) and by
@@ -244,22 +269,15 @@ def bench_p1_step(args: argparse.Namespace) -> None:
             trainer.agent = FlockingDDPG(trainer.config.agent, trainer.task_config.state_size,
                                          2, seed=trainer.config.seed, onednn=onednn)
             trainers[_products(onednn)] = trainer
-        per_update: dict[str, list[float]] = {name: [] for name in trainers}
-        for _ in range(args.p1_episodes):
-            for name, trainer in trainers.items():
-                updates, start = trainer.updates, time.perf_counter()
-                trainer.run_episode()
-                if trainer.updates > updates:  # after the replay's learning_starts
-                    per_update[name].append((time.perf_counter() - start)
-                                            / (trainer.updates - updates))
+        # Timed per update, so only the episodes after the replay's learning_starts count.
+        per_update, _ = interleaved_episodes(trainers, args.p1_episodes, 0,
+                                             lambda trainer: trainer.updates)
     print(f"\nProtocol I training step (table2_mixed_p1, one update per step after "
           f"{trainers['torch.mm'].config.agent.learning_starts} steps), {args.threads} thread(s), "
           f"median over the episodes with updates of {args.p1_episodes} interleaved episodes each")
-    ours = float(np.median(per_update["torch.mm"]))
-    for name, times in per_update.items():
-        t = float(np.median(times))
-        print(f"  products by {name:9s} {t * 1e3:7.3f} ms/step  ({t / ours:4.2f}x torch.mm; "
-              f"{len(times)} episodes, {trainers[name].updates:,} updates)")
+    for name, (t, ratio) in medians_against(per_update, "torch.mm").items():
+        print(f"  products by {name:9s} {t * 1e3:7.3f} ms/step  ({ratio:4.2f}x torch.mm; "
+              f"{len(per_update[name])} episodes, {trainers[name].updates:,} updates)")
 
 
 def bench_swarm(args: argparse.Namespace) -> None:
@@ -342,24 +360,16 @@ def swarm_step_at(args: argparse.Namespace, k: int) -> None:
     eager = trainers["uncompiled_swarm_update"]
     eager.agent = UncompiledSwarmDDPG(eager.config.agent, eager.task_config.state_size,
                                       eager.num_neighbours, seed=eager.config.seed)
-    per_step: dict[str, list[float]] = {name: [] for name in trainers}
-    rows: dict[str, list[dict[str, float]]] = {name: [] for name in trainers}
-    for round_ in range(args.rounds + 1):  # round 0 warms up (compiling) and is not timed
-        for name, trainer in trainers.items():
-            steps, start = trainer.total_steps, time.perf_counter()
-            rows[name].append(trainer.run_episode())
-            if round_:
-                per_step[name].append((time.perf_counter() - start)
-                                      / (trainer.total_steps - steps))
+    # Round 0 warms up (compiling) and is not timed.
+    per_step, rows = interleaved_episodes(trainers, args.rounds + 1, 1,
+                                          lambda trainer: trainer.total_steps)
     same = all(r == rows["SwarmDDPG.update"] for r in rows.values())
     steps = trainers["SwarmDDPG.update"].total_steps
     print(f"\nLarge-flock training step, K = {k} (swarm_shielded, its filter on), batch "
           f"{args.batch}, {args.threads} thread(s), one update per step, median of "
           f"{args.rounds} interleaved episodes each ({steps} steps; same episodes: {same})")
-    ours = float(np.median(per_step["SwarmDDPG.update"]))
-    for name, times in per_step.items():
-        t = float(np.median(times))
-        print(f"  {name:27s} {t * 1e3:7.3f} ms/step  ({t / ours:4.2f}x SwarmDDPG.update)")
+    for name, (t, ratio) in medians_against(per_step, "SwarmDDPG.update").items():
+        print(f"  {name:27s} {t * 1e3:7.3f} ms/step  ({ratio:4.2f}x SwarmDDPG.update)")
 
 
 def main() -> None:

@@ -248,8 +248,8 @@ def test_no_module_probes_a_policy(path: Path) -> None:
 FOREIGN_INTEROP = frozenset({"_address", "_linear_pointwise"})
 """Underscored names of other libraries that are their interface: MuJoCo's bindings give the
 mjModel/mjData pointer for C interop only as `_address` (flock_mj.env.rays), and torch names its
-oneDNN linear op only `torch.ops.mkldnn._linear_pointwise` (flock_mj.agent.products, which
-falls back to torch.mm where the op is missing)."""
+oneDNN linear op only `torch.ops.mkldnn._linear_pointwise` (flock_mj.agent.products' opt-in
+path; the default, torch.mm, never calls it)."""
 
 
 def _private_reads(path: Path) -> list[str]:

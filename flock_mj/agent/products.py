@@ -104,13 +104,12 @@ def linear_relu(bias: torch.Tensor, x: torch.Tensor, w: torch.Tensor, onednn: bo
     """relu(x @ w + bias): the product by oneDNN when `onednn` (else torch.addmm), then torch's
     relu_. Not oneDNN's fused ReLU: it turns NaN into 0 (tried), which would hide a diverged
     network from training's finiteness checks."""
-    out = _linear_op(x, w.t(), bias, "none") if onednn else torch.addmm(bias, x, w)
-    return out.relu_()
+    return linear(bias, x, w, onednn).relu_()
 
 
 def mm_into(out: torch.Tensor, a: torch.Tensor, b: torch.Tensor, onednn: bool) -> None:
     """Writes a @ b into `out` (oneDNN's op has no out form: a copy then)."""
     if onednn:
-        out.copy_(_linear_op(a, b.t(), None, "none"))
+        out.copy_(mm(a, b, onednn))
     else:
         torch.mm(a, b, out=out)
