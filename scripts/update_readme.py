@@ -43,6 +43,8 @@ VERBATIM: dict[str, str] = {
     "seeds-p1": "docs/results/seeds_p1_mixed.md",
     "seeds-p1-compiled": "docs/results/seeds_p1_compiled.md",
     "seeds-p1-onednn": "docs/results/seeds_p1_onednn.md",
+    "seeds-p1-compiled-6-10": "docs/results/seeds_p1_compiled_6_10.md",
+    "compare-p1-onednn": "docs/results/compare_p1_onednn.md",
     "seeds-p2": "docs/results/seeds_p2.md",
     "seeds-p1-k3": "docs/results/seeds_p1_k3.md",
     "seeds-mappo-b1": "docs/results/seeds_mappo_b1.md",
