@@ -37,7 +37,7 @@ def brute_force_p(a: list[float], b: list[float]) -> float:
 
 def test_hand_computed_cases() -> None:
     # 2 + 2 values: 6 splits, gaps 2, 1, 0, 0, -1, -2; the observed 2 is the largest.
-    d = sc.compare([1.0, 2.0], [3.0, 4.0], 3, "I", "success_rate")
+    d = sc.compare([1.0, 2.0], [3.0, 4.0], 3, "I", "mean_return")  # not a rate: any range
     assert (d.mean_a, d.mean_b, d.difference) == (1.5, 3.5, 2.0)
     assert d.exact and d.p_value == pytest.approx(2 / 6)
     # Every value of B above every value of A, 3 + 3: 2 of the 20 splits are as extreme.
@@ -60,35 +60,47 @@ def test_exact_p_value_equals_brute_force(sizes: tuple[int, int]) -> None:
     assert d.a == tuple(a) and d.b == tuple(b)
 
 
-def test_drawn_permutations_are_seeded_and_near_exact() -> None:
-    # 12 + 12 seeds: 2,704,156 splits, more than PERMUTATIONS, so they are drawn.
+def test_drawn_permutations_are_seeded_and_near_exact(monkeypatch: pytest.MonkeyPatch) -> None:
+    # 9 + 9 seeds: 48,620 splits; with at most 20,000 counted they are drawn.
     rng = np.random.default_rng(3)
-    a, b = rng.uniform(0.9, 1.0, 12).tolist(), rng.uniform(0.88, 0.99, 12).tolist()
-    assert sc.arrangements(12, 12) > sc.PERMUTATIONS
+    a, b = rng.uniform(0.9, 1.0, 9).tolist(), rng.uniform(0.88, 0.99, 9).tolist()
+    monkeypatch.setattr(sc, "PERMUTATIONS", 20_000)
+    assert sc.arrangements(9, 9) == 48_620
     first = sc.compare(a, b, 3, "I", "success_rate")
     again = sc.compare(a, b, 3, "I", "success_rate")
-    other = sc.compare(a, b, 3, "I", "success_rate", seed=1)
     assert not first.exact and first == again
-    # Two seeded estimates of one p from 200k draws each: binomial sd <= 0.0011 per estimate.
-    assert other.p_value == pytest.approx(first.p_value, abs=0.01)
+    # Twice a tail estimated from 20,000 draws: sd <= 2 * sqrt(0.25 / 20,000) = 0.0071.
+    assert first.p_value == pytest.approx(brute_force_p(a, b), abs=4 * 0.0071)
+
+
+def test_exact_up_to_the_permutation_budget(monkeypatch: pytest.MonkeyPatch) -> None:
+    a, b = [0.9, 0.95, 0.97], [0.8, 0.85, 0.99]  # 3 + 3 seeds: 20 splits
+    monkeypatch.setattr(sc, "PERMUTATIONS", 20)
+    exact = sc.compare(a, b, 3, "I", "success_rate")
+    assert exact.exact and exact.p_value == pytest.approx(brute_force_p(a, b), abs=1e-12)
+    monkeypatch.setattr(sc, "PERMUTATIONS", 19)
+    assert not sc.compare(a, b, 3, "I", "success_rate").exact
 
 
 @pytest.mark.parametrize(("a", "b", "what"), [
-    ([0.9], [0.8, 0.7], "group A has 1 seed"),
-    ([0.9, 0.8], [], "group B has 0 seed"),
+    ([0.9], [0.8, 0.7], r"group A holds values of shape \(1,\) .* protocol I; allowed"),
+    ([0.9, 0.8], [], r"group B holds values of shape \(0,\)"),
+    ([[0.9, 0.8], [0.7, 0.6]], [0.8, 0.7], r"shape \(2, 2\)"),
     ([0.9, float("nan")], [0.8, 0.7], "not finite"),
+    ([0.9, 0.8], [98.0, 97.0], r"values \[98.0, 97.0\]; allowed: rates in \[0, 1\]"),
 ])
 def test_bad_groups_are_refused(a: list[float], b: list[float], what: str) -> None:
     with pytest.raises(ConfigError, match=what):
         sc.compare(a, b, 3, "I", "success_rate")
 
 
-def seed_table(path: Path, values: dict[tuple[int, str], list[float]]) -> Path:
-    """A seed-table JSON as `evaluation.seeds.write_seed_report` writes its aggregates."""
+def seed_table(path: Path, values: dict[tuple[int, str], list[float]], first: int = 1) -> Path:
+    """A seed-table JSON as `evaluation.seeds.write_seed_report` writes its aggregates, its
+    seeds numbered from `first`."""
     aggregates = [{"num_uavs": k, "protocol": "I", "metric": metric,
-                   "values": {str(s + 1): v for s, v in enumerate(vals)}}
+                   "values": {str(first + s): v for s, v in enumerate(vals)}}
                   for (k, metric), vals in values.items()]
-    path.write_text(json.dumps({"seeds": [1, 2, 3], "aggregates": aggregates}))
+    path.write_text(json.dumps({"aggregates": aggregates}))
     return path
 
 
@@ -96,16 +108,20 @@ def test_files_pool_their_seeds_and_must_hold_the_same_cells(tmp_path: Path) -> 
     one = seed_table(tmp_path / "one.json", {(3, "success_rate"): [0.9, 0.95],
                                              (3, "crash_rate"): [0.01, 0.02]})
     two = seed_table(tmp_path / "two.json", {(3, "success_rate"): [0.99],
-                                             (3, "crash_rate"): [0.0]})
+                                             (3, "crash_rate"): [0.0]}, first=3)
     pooled = sc.seed_values([one, two])
     assert pooled[(3, "I", "success_rate")] == [0.9, 0.95, 0.99]
     assert pooled[(3, "I", "crash_rate")] == [0.01, 0.02, 0.0]
     odd = seed_table(tmp_path / "odd.json", {(5, "success_rate"): [0.9, 0.8]})
     with pytest.raises(ConfigError, match="other cells"):
         sc.seed_values([one, odd])
+    with pytest.raises(ConfigError, match=r"seed\(s\) \['1', '2'\] of .*one.json are also in "):
+        sc.seed_values([one, one])
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(ConfigError, match="not a seed table"):
         sc.seed_values([tmp_path / "bad.json"])
+    with pytest.raises(ConfigError, match="cannot read"):
+        sc.seed_values([tmp_path / "none.json"])
     with pytest.raises(ConfigError, match="share no cell"):
         sc.compare_groups(pooled, sc.seed_values([odd]))
 
@@ -130,4 +146,4 @@ def test_script_writes_the_tables(tmp_path: Path) -> None:
     assert (first["num_uavs"], first["p_value"]) == (3, pytest.approx(0.1))
     failed = subprocess.run([sys.executable, str(SCRIPT), "--a", str(tmp_path / "none.json"),
                              "--b", str(b)], capture_output=True, text=True)
-    assert failed.returncode == 1 and "none.json is not a seed table" in failed.stderr
+    assert failed.returncode == 1 and "cannot read" in failed.stderr

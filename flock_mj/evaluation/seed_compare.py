@@ -3,10 +3,14 @@ result, or is the gap between their across-seed tables what seeds alone give?
 
 Each (K, protocol, metric) cell gets the difference of the two groups' means across seeds
 (B - A), a percentile bootstrap 95 % interval of that difference (each group's seeds resampled
-apart, `scipy.stats.bootstrap`) and the two-sided p-value of a permutation test of it
+apart, `scipy.stats.bootstrap`; a zero-width interval means the resamples saw no spread, not
+certainty) and the two-sided p-value of a permutation test of it
 (`scipy.stats.permutation_test`, the seeds' group labels shuffled; exact, every arrangement
-counted, while there are at most `PERMUTATIONS` of them). One value per seed, as in
-`evaluation.seeds`: a seed is the unit, not an episode.
+counted, while there are at most `PERMUTATIONS` of them). Two-sided is scipy's convention:
+twice the smaller tail, at most 1 (with unequal group sizes this can differ from counting
+|difference|). The smallest p an exact test can give is 2 / C(n_a + n_b, n_a): 0.33 for 2
+against 2 seeds, 0.1 for 3 against 3. One value per seed, as in `evaluation.seeds`: a seed is
+the unit, not an episode.
 
 The groups are read from the JSON files `evaluation.seeds.write_seed_report` writes (what
 `scripts/train_seeds.py` leaves); several files make one group, their seeds pooled.
@@ -25,7 +29,7 @@ import numpy as np
 from scipy import stats
 
 from flock_mj.errors import ConfigError
-from flock_mj.evaluation.seeds import RESAMPLES, SEED_METRICS
+from flock_mj.evaluation.seeds import RESAMPLES, SEED_METRICS, percent
 
 PERMUTATIONS = 200_000
 """Arrangements of the group labels counted at most; up to this many the test is exact
@@ -52,7 +56,8 @@ class Difference:
     difference_ci: tuple[float, float]
     """Percentile bootstrap 95 % interval of the difference, each group resampled apart."""
     p_value: float
-    """Two-sided permutation test of the difference of means (exact up to `PERMUTATIONS`)."""
+    """Two-sided permutation test of the difference of means (twice the smaller tail, at most
+    1; exact up to `PERMUTATIONS` arrangements)."""
     exact: bool
     """Whether `p_value` counted every arrangement of the labels."""
 
@@ -71,21 +76,25 @@ def compare(a: Sequence[float], b: Sequence[float], num_uavs: int, protocol: str
     """Group B's seeds against group A's on one cell.
 
     Args:
-        a, b: one value per seed, at least two in each group.
+        a, b: one value per seed, at least two in each group; rates (`SEED_METRICS`) in [0, 1].
         seed: seeds the bootstrap (and the permutations where the test is not exact), so the
             same values always give the same interval and p-value.
 
     Raises:
-        ConfigError: a group has fewer than two seeds, or a value is not finite.
+        ConfigError: a group is not a flat list of at least two seeds' values, a value is
+            not finite, or a rate is outside [0, 1].
     """
     x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    cell = f"{metric} at K={num_uavs}, protocol {protocol}"
     for name, v in (("A", x), ("B", y)):
         if v.ndim != 1 or v.size < 2:
-            raise ConfigError(f"group {name} has {v.size} seed(s) for {metric} at K={num_uavs}; "
-                              "a comparison needs at least 2 per group")
+            raise ConfigError(f"group {name} holds values of shape {v.shape} for {cell}; allowed: "
+                              "one value per seed, at least 2 seeds per group")
         if not np.isfinite(v).all():
-            raise ConfigError(f"group {name}'s {metric} at K={num_uavs} is not finite: "
-                              f"{v.tolist()}")
+            raise ConfigError(f"group {name}'s {cell} is not finite: {v.tolist()}")
+        if metric in SEED_METRICS and ((v < 0.0) | (v > 1.0)).any():
+            raise ConfigError(f"group {name}'s {cell} has values {v.tolist()}; allowed: rates "
+                              "in [0, 1] (not percent)")
     boot = stats.bootstrap((x, y), _mean_gap, n_resamples=RESAMPLES, method="percentile",
                            random_state=np.random.default_rng(seed))
     exact = arrangements(x.size, y.size) <= PERMUTATIONS
@@ -100,27 +109,39 @@ def compare(a: Sequence[float], b: Sequence[float], num_uavs: int, protocol: str
 
 def seed_values(paths: Sequence[str | Path]) -> dict[Key, list[float]]:
     """Per-seed values of every (K, protocol, metric) cell in seed-table JSON files, pooled
-    over the files in order.
+    over the files in order (each seed once: a seed in two files would count twice).
 
     Raises:
-        ConfigError: a file is missing, not a seed table, or the files hold different cells.
+        ConfigError: a file cannot be read or is not a seed table, the files hold different
+            cells, or a seed number appears in two of them.
     """
-    pooled: dict[Key, list[float]] = {}
+    pooled: dict[Key, dict[str, float]] = {}
+    owner: dict[str, str | Path] = {}
     for i, path in enumerate(paths):
         try:
-            record = json.loads(Path(path).read_text())
+            text = Path(path).read_text()
+        except OSError as e:
+            raise ConfigError(f"cannot read {path}: {e}") from e
+        try:
+            record = json.loads(text)
             cells = {(int(g["num_uavs"]), str(g["protocol"]), str(g["metric"])):
-                     [float(v) for v in g["values"].values()] for g in record["aggregates"]}
-        except (OSError, json.JSONDecodeError, KeyError, TypeError, AttributeError,
-                ValueError) as e:
+                     {str(s): float(v) for s, v in g["values"].items()}
+                     for g in record["aggregates"]}
+        except (json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError) as e:
             raise ConfigError(f"{path} is not a seed table written by scripts/train_seeds.py "
                               f"or scripts/seed_table.py: {type(e).__name__}: {e}") from e
         if i and set(cells) != set(pooled):
             raise ConfigError(f"{path} holds other cells than {paths[0]}: "
                               f"{sorted(set(cells) ^ set(pooled))}")
+        seeds = {s for values in cells.values() for s in values}
+        repeated = sorted(seeds & set(owner), key=str)
+        if repeated:
+            raise ConfigError(f"seed(s) {repeated} of {path} are also in {owner[repeated[0]]}; "
+                              "each seed may count once per group")
+        owner.update(dict.fromkeys(seeds, path))
         for key, values in cells.items():
-            pooled.setdefault(key, []).extend(values)
-    return pooled
+            pooled.setdefault(key, {}).update(values)
+    return {key: list(values.values()) for key, values in pooled.items()}
 
 
 def compare_groups(a: Mapping[Key, Sequence[float]], b: Mapping[Key, Sequence[float]],
@@ -136,10 +157,6 @@ def compare_groups(a: Mapping[Key, Sequence[float]], b: Mapping[Key, Sequence[fl
         raise ConfigError(f"the two groups share no cell of {list(metrics)}: "
                           f"A has {sorted(a)}, B has {sorted(b)}")
     return [compare(a[k], b[k], k[0], k[1], k[2]) for k in keys]
-
-
-def _pct(x: float) -> str:
-    return f"{100 * x:.1f}%"
 
 
 def _points(x: float) -> str:
@@ -159,8 +176,8 @@ def comparison_markdown(diffs: Sequence[Difference], name_a: str = "A", name_b: 
         for d in rows:
             p = f"{d.p_value:.3f}" + ("" if d.exact else f" ({PERMUTATIONS:,} drawn)")
             lines.append("| " + " | ".join([
-                str(d.num_uavs), d.protocol, f"{len(d.a)}, {_pct(d.mean_a)}",
-                f"{len(d.b)}, {_pct(d.mean_b)}",
+                str(d.num_uavs), d.protocol, f"{len(d.a)}, {percent(d.mean_a)}",
+                f"{len(d.b)}, {percent(d.mean_b)}",
                 f"{_points(d.difference)} [{_points(d.difference_ci[0])}, "
                 f"{_points(d.difference_ci[1])}]", p]) + " |")
         out.append("\n".join(lines) + "\n")

@@ -149,7 +149,8 @@ def ship_choice(cells: Mapping[int, Sequence[Cell]]) -> int:
     return shipped_seed(success)
 
 
-def _pct(x: float) -> str:
+def percent(x: float) -> str:
+    """A rate as the tables print it: "97.5%", "-" for NaN (no interval)."""
     return "-" if math.isnan(x) else f"{100 * x:.1f}%"
 
 
@@ -165,10 +166,10 @@ def seed_markdown(aggs: Sequence[Aggregate], shipped: int | None = None) -> str:
         lines = [f"**{metric}** across {len(seeds)} seeds", "",
                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for a in rows:
-            cols = [str(a.num_uavs), a.protocol, *(_pct(a.values[s]) for s in seeds),
-                    f"{_pct(a.mean)} [{_pct(a.mean_ci[0])}, {_pct(a.mean_ci[1])}]",
-                    f"{_pct(a.iqm)} [{_pct(a.iqm_ci[0])}, {_pct(a.iqm_ci[1])}]",
-                    f"{a.worst_seed} ({_pct(a.values[a.worst_seed])})"]
+            cols = [str(a.num_uavs), a.protocol, *(percent(a.values[s]) for s in seeds),
+                    f"{percent(a.mean)} [{percent(a.mean_ci[0])}, {percent(a.mean_ci[1])}]",
+                    f"{percent(a.iqm)} [{percent(a.iqm_ci[0])}, {percent(a.iqm_ci[1])}]",
+                    f"{a.worst_seed} ({percent(a.values[a.worst_seed])})"]
             lines.append("| " + " | ".join(cols) + " |")
         out.append("\n".join(lines) + "\n")
     return "\n".join(out)
