@@ -18,10 +18,10 @@ onednn)` / `linear_relu(...)` are x @ w + bias (then torch's ReLU): the product 
 in the environment when the learner is built; True where the op is missing (ARM, builds without
 oneDNN) is refused, and so is resuming a checkpoint with the other path.
 torch.mm stays the default: oneDNN made a Protocol I training step 1.10-1.16x faster on this
-machine, but five seeds retrained with it came out below the shipped five in mean success
-(96.3 / 95.6 / 93.7 % at K = 3 / 5 / 7, below those seeds' 95 % intervals at every K;
-docs/results.md#is-it-luck-training-seeds), and five seeds cannot tell luck from a cost of
-the other rounding.
+machine, and ten seeds per path do not tell the two apart in learning (oneDNN's first five
+came out below torch.mm's, torch.mm's seeds 6-10 hold one that never learned; permutation
+p = 0.75-0.89 over seeds 1-10, docs/results.md#is-it-luck-training-seeds), so the shipped
+policies' path stays the one a new run takes.
 The two paths are float32 sums of the same products in other orders, so they agree to float32
 rounding, not to the bit (`tests/test_products.py`); each is deterministic on a machine at a
 fixed thread count. `ONEDNN_MAX_CPU_ISA=AVX2` runs oneDNN's AVX2 kernels (CI's second pass);
@@ -65,7 +65,6 @@ def requested() -> bool:
 
 USABLE = onednn_usable()
 """Whether oneDNN's linear op can run here."""
-
 
 
 def _onednn_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,

@@ -97,10 +97,11 @@ def compare(a: Sequence[float], b: Sequence[float], num_uavs: int, protocol: str
                               "in [0, 1] (not percent)")
     boot = stats.bootstrap((x, y), _mean_gap, n_resamples=RESAMPLES, method="percentile",
                            random_state=np.random.default_rng(seed))
-    exact = arrangements(x.size, y.size) <= PERMUTATIONS
     test = stats.permutation_test((x, y), _mean_gap, permutation_type="independent",
                                   alternative="two-sided", n_resamples=PERMUTATIONS,
                                   vectorized=True, random_state=np.random.default_rng(seed))
+    # scipy counts every arrangement when they fit in n_resamples: read what it did.
+    exact = test.null_distribution.size == arrangements(x.size, y.size)
     ci = boot.confidence_interval
     return Difference(num_uavs, protocol, metric, tuple(x.tolist()), tuple(y.tolist()),
                       float(x.mean()), float(y.mean()), float(y.mean() - x.mean()),
@@ -134,7 +135,7 @@ def seed_values(paths: Sequence[str | Path]) -> dict[Key, list[float]]:
             raise ConfigError(f"{path} holds other cells than {paths[0]}: "
                               f"{sorted(set(cells) ^ set(pooled))}")
         seeds = {s for values in cells.values() for s in values}
-        repeated = sorted(seeds & set(owner), key=str)
+        repeated = sorted(seeds & set(owner))
         if repeated:
             raise ConfigError(f"seed(s) {repeated} of {path} are also in {owner[repeated[0]]}; "
                               "each seed may count once per group")
